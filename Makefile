@@ -1,0 +1,33 @@
+# Every target creates .venv/ on first use and installs the project into it (editable).
+VENV   := .venv
+PY     := $(VENV)/bin/python
+HIL    := $(VENV)/bin/hil
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: setup run test lint bench clean
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+## main job: a HIL run of the default scenario (for now: the emulator on the bus for 5 s)
+run: $(STAMP)
+	$(HIL) emulator --duration 5
+
+## the test suite (what CI runs)
+test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+bench: $(STAMP)
+	$(HIL) bench clock
+
+clean:
+	rm -rf $(VENV) runs
