@@ -1,1 +1,1 @@
-
+"""The ``hil`` command line: one module per subcommand, each with ``register(subparsers)``."""

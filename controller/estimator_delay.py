@@ -1,0 +1,357 @@
+"""Delay estimators: θm/θm* = M_μ(s)·e^(−τs), M_μ = 1/(1+μs)² (MATH.md §1, §3; paper eqs. 5–12).
+
+Two estimators share one contract: ``update(theta_ref_rad, theta_m_rad)`` stores or accumulates one
+sample in O(1) (θm* the motor command, θm the encoder, both in rad), ``fit() -> DelayEstimate``
+(τ [s], μ [s], valid) is run by the caller every ``fit_every_ticks``. Neither knows anything before
+the motor has moved (|θm − θm(0)| > ``onset_threshold_rad``): nothing about τ is knowable before onset.
+
+* :class:`PadeDelayEstimator` — estimator 1 in its corrected, identifiable 4-parameter form
+  τμ²·α1 + μ(μ+τ)·β1 + μ·γ1 + τ·λ1 = σ1 (MATH.md §3), linear LS with column scaling, then the
+  structured Gram-weighted Gauss–Newton for (τ, μ) started from (θ̂4, θ̂3). θm(0) is subtracted from
+  both θm and θm* (σ1 contains P0, so they must share their zero). Exact only on a Padé plant.
+* :class:`ExactDelayEstimator` — the recommended output-error fit with the exact dead time:
+  min Σ(θm − M_μ e^(−τs) θm*)² over all samples since the start, θm* interpolated linearly (FOH),
+  grid search over τ ∈ [0, τ_max) at μ = μ0 first, then bounded LM warm-started; fits with relative
+  residual > ``max_rel_residual`` are rejected and re-gridded; the residual energy expected from the
+  encoder (``noise_std_rad``² per sample since the first moving one, e.g. LSB²/12) is discounted
+  first, else quantisation alone rejects the fits at onset. With a ZOH actuator the fitted delay
+  contains Ts/2, which is subtracted. Assumes rest for more than τ before the start. O(N) per fit;
+  the fit durations (time.perf_counter, cost reporting only) are kept in ``fit_durations_s``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import lfilter
+
+from controller.operators import Chain
+
+MU_BOUNDS_S = (0.002, 0.2)
+
+
+@dataclass(frozen=True, slots=True)
+class DelayEstimate:
+    """tau: dead time [s]; mu: motor double-pole time constant [s]; valid gate."""
+
+    tau: float
+    mu: float
+    valid: bool
+
+
+INVALID = DelayEstimate(math.nan, math.nan, False)
+
+
+class DelayEstimator(Protocol):
+    """Common contract of both delay estimators."""
+
+    last: DelayEstimate
+    excited: bool
+    fit_durations_s: list[float]
+
+    def update(self, theta_ref_rad: float, theta_m_rad: float) -> None: ...
+
+    def fit(self) -> DelayEstimate: ...
+
+    def reset(self) -> None: ...
+
+
+# --------------------------------------------------------------------------------------------
+# Estimator 1, corrected Padé form
+# --------------------------------------------------------------------------------------------
+
+
+def _pade_f(tau: float, mu: float) -> np.ndarray:
+    """Structured parameter vector f(τ, μ) = [τμ², μ(μ+τ), μ, τ]."""
+    return np.array([tau * mu * mu, mu * (mu + tau), mu, tau])
+
+
+def _pade_jac(tau: float, mu: float) -> np.ndarray:
+    """∂f/∂(τ, μ), shape (4, 2)."""
+    return np.array([[mu * mu, 2.0 * tau * mu], [mu, 2.0 * mu + tau], [0.0, 1.0], [1.0, 0.0]])
+
+
+def gauss_newton_tau_mu(
+    gram: np.ndarray, rhs: np.ndarray, tau: float, mu: float, iters: int = 30
+) -> tuple[float, float, bool]:
+    """Minimise fᵀGf − 2fᵀb over (τ, μ) (= ∫(φᵀf − σ1)² up to a constant) by damped Gauss–Newton."""
+
+    def cost(p: tuple[float, float]) -> float:
+        f = _pade_f(*p)
+        return float(f @ gram @ f - 2.0 * f @ rhs)
+
+    p = (tau, mu)
+    j = cost(p)
+    for _ in range(iters):
+        jac = _pade_jac(*p)
+        grad = jac.T @ (gram @ _pade_f(*p) - rhs)
+        hess = jac.T @ gram @ jac
+        try:
+            step = -np.linalg.solve(hess, grad)
+        except np.linalg.LinAlgError:
+            return p[0], p[1], False
+        for _halving in range(30):
+            q = (p[0] + float(step[0]), p[1] + float(step[1]))
+            jq = cost(q)
+            if jq <= j:
+                break
+            step = 0.5 * step
+        else:
+            return p[0], p[1], True
+        small = abs(q[0] - p[0]) + abs(q[1] - p[1]) <= 1e-12 * (1.0 + abs(q[0]) + abs(q[1]))
+        p, j = q, jq
+        if small:
+            break
+    return p[0], p[1], bool(np.isfinite(p).all())
+
+
+def scaled_solve(gram: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, float]:
+    """Solve G x = b with diagonal (column) scaling; return (x, condition number of scaled G)."""
+    d = np.sqrt(np.diag(gram))
+    if not np.all(d > 0.0):
+        return np.full(len(rhs), np.nan), math.inf
+    gs = gram / np.outer(d, d)
+    ev = np.linalg.eigvalsh(gs)
+    cond = math.inf if ev[0] <= 0.0 else float(ev[-1] / ev[0])
+    try:
+        xs = np.linalg.solve(gs, rhs / d)
+    except np.linalg.LinAlgError:
+        return np.full(len(rhs), np.nan), math.inf
+    return xs / d, cond
+
+
+class PadeDelayEstimator:
+    """Corrected estimator 1 (MATH.md §3): 4-parameter LS plus Gram-weighted Gauss–Newton."""
+
+    def __init__(self, ts: float, cond_max: float, onset_threshold_rad: float) -> None:
+        """ts [s]; cond_max: bound on the scaled-Gram condition number; onset gate [rad]."""
+        self.ts = ts
+        self.cond_max = cond_max
+        self.onset_threshold_rad = onset_threshold_rad
+        self._chains = [Chain(ts) for _ in range(5)]
+        self.fit_durations_s: list[float] = []
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart at the next sample (t = 0, new common zero θm(0))."""
+        for c in self._chains:
+            c.reset()
+        self._k = 0
+        self._c0 = 0.0
+        self._g = [0.0] * 10  # upper triangle of ∫φφᵀ, row-major
+        self._b = [0.0] * 4
+        self.excited = False
+        self.last = INVALID
+
+    def update(self, theta_ref_rad: float, theta_m_rad: float) -> None:
+        """Accumulate one sample (θm* [rad], θm [rad]) into the chains and the Gram; O(1)."""
+        if self._k == 0:
+            self._c0 = theta_m_rad
+        t = self._k * self.ts
+        self._k += 1
+        x = theta_m_rad - self._c0
+        xs = theta_ref_rad - self._c0
+        if abs(x) > self.onset_threshold_rad:
+            self.excited = True
+        t2 = t * t
+        t3 = t2 * t
+        ca, cb, cc, cl, cs = self._chains
+        p = x + xs
+        phi = (
+            ca.update(-0.5 * t3 * x, 4.5 * t2 * x, -9.0 * t * x, 3.0 * x),
+            cb.update(0.0, -t3 * x, 6.0 * t2 * x, -6.0 * t * x),
+            cc.update(0.0, 0.0, -2.0 * t3 * x, 6.0 * t2 * x),
+            cl.update(0.0, 0.0, -0.5 * t3 * p, 1.5 * t2 * p),
+        )
+        sigma = cs.update(0.0, 0.0, 0.0, t3 * (x - xs))
+        g = self._g
+        n = 0
+        for i in range(4):
+            pi = phi[i]
+            self._b[i] += pi * sigma
+            for j in range(i, 4):
+                g[n] += pi * phi[j]
+                n += 1
+
+    def _gram(self) -> np.ndarray:
+        gram = np.zeros((4, 4))
+        gram[np.triu_indices(4)] = self._g
+        return gram + np.triu(gram, 1).T
+
+    def fit(self) -> DelayEstimate:
+        """Solve the 4-parameter LS and recover (τ, μ); O(1)."""
+        start = time.perf_counter()
+        est = self._fit()
+        self.fit_durations_s.append(time.perf_counter() - start)
+        self.last = est
+        return est
+
+    def _fit(self) -> DelayEstimate:
+        if not self.excited:
+            return INVALID
+        gram = self._gram()
+        rhs = np.array(self._b)
+        theta, cond = scaled_solve(gram, rhs)
+        if not np.isfinite(theta).all():
+            return INVALID
+        tau, mu, ok = gauss_newton_tau_mu(gram, rhs, float(theta[3]), float(theta[2]))
+        valid = ok and cond < self.cond_max and tau > 0.0 and mu > 0.0
+        return DelayEstimate(tau, mu, valid)
+
+
+# --------------------------------------------------------------------------------------------
+# Recommended: output-error fit with the exact dead time
+# --------------------------------------------------------------------------------------------
+
+
+def motor_foh_filter(mu: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact FOH (triangle-hold) discretisation of M(s) = 1/(1+μs)²: numerator, denominator in z⁻¹."""
+    q = math.exp(-ts / mu)
+    c = 2.0 * mu / ts
+    b = np.array([1.0 - c + q + q * c, c * (1.0 - q * q) - 4.0 * q, q * (q + q * c + 1.0 - c)])
+    a = np.array([1.0, -2.0 * q, q * q])
+    return b, a
+
+
+def simulate_delayed_motor(u: np.ndarray, tau: float, mu: float, ts: float) -> np.ndarray:
+    """Response of M_μ e^(−τs) from rest to the FOH-interpolated samples u (u = 0 before t = 0)."""
+    n = len(u)
+    k = np.arange(n, dtype=float)
+    ud = np.interp(k - tau / ts, k, u, left=0.0)
+    b, a = motor_foh_filter(mu, ts)
+    return lfilter(b, a, ud)
+
+
+def grid_delay(u: np.ndarray, y: np.ndarray, mu: float, ts: float, tau_max: float) -> float:
+    """Best integer-sample delay τ = d·Ts, d·Ts < tau_max, at fixed μ (least squares over shifts)."""
+    n = len(y)
+    y0 = lfilter(*motor_foh_filter(mu, ts), u)
+    shifts = max(1, min(n, math.ceil(tau_max / ts - 1e-9)))
+    cross = np.correlate(y, y0, mode="full")[n - 1 : n - 1 + shifts]
+    energy = np.cumsum(y0 * y0)[::-1][:shifts]
+    sse = float(y @ y) - 2.0 * cross + energy
+    return float(np.argmin(sse)) * ts
+
+
+class ExactDelayEstimator:
+    """Output-error fit of (τ, μ) with the exact dead time (MATH.md §3, recommended)."""
+
+    def __init__(
+        self,
+        ts: float,
+        tau_max: float,
+        mu0: float,
+        onset_threshold_rad: float,
+        input_hold: str = "foh",
+        max_rel_residual: float = 0.05,
+        noise_std_rad: float = 0.0,
+    ) -> None:
+        """ts [s]; tau_max: grid upper bound [s]; mu0: prior μ [s]; onset gate [rad];
+        input_hold: "zoh" (subtract Ts/2 from the fitted delay) or "foh";
+        noise_std_rad: θm noise std discounted by the residual gate (LSB/√12 for an encoder)."""
+        if input_hold not in ("zoh", "foh"):
+            raise ValueError(f"input_hold must be 'zoh' or 'foh', got {input_hold!r}")
+        self.ts = ts
+        self.tau_max = tau_max
+        self.mu0 = min(max(mu0, MU_BOUNDS_S[0]), MU_BOUNDS_S[1])
+        self.onset_threshold_rad = onset_threshold_rad
+        self.input_hold = input_hold
+        self.max_rel_residual = max_rel_residual
+        self.noise_var = noise_std_rad * noise_std_rad
+        self.fit_durations_s: list[float] = []
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all samples and the warm start (the system must be at rest at the next sample)."""
+        self._ref: list[float] = []
+        self._meas: list[float] = []
+        self._p: tuple[float, float] | None = None
+        self._first_moving: int | None = None
+        self.excited = False
+        self.rel_residual = math.nan
+        self.last = INVALID
+
+    def update(self, theta_ref_rad: float, theta_m_rad: float) -> None:
+        """Store one sample (θm* [rad], θm [rad]); O(1)."""
+        self._ref.append(theta_ref_rad)
+        self._meas.append(theta_m_rad)
+        dev = abs(theta_m_rad - self._meas[0])
+        if self._first_moving is None and dev > 0.0:
+            self._first_moving = len(self._meas) - 1
+        if dev > self.onset_threshold_rad:
+            self.excited = True
+
+    def fit(self) -> DelayEstimate:
+        """Fit (τ, μ) to all samples since the start; O(N). Invalid before onset."""
+        if not self.excited:
+            self.last = INVALID
+            return INVALID
+        start = time.perf_counter()
+        est = self._fit()
+        self.fit_durations_s.append(time.perf_counter() - start)
+        self.last = est
+        return est
+
+    def _fit(self) -> DelayEstimate:
+        u = np.asarray(self._ref) - self._ref[0]
+        y = np.asarray(self._meas) - self._meas[0]
+        ynorm = math.sqrt(float(y @ y))
+        allowance = self.noise_var * (len(y) - (self._first_moving or 0))
+        p, rel = (None, math.inf)
+        if self._p is not None:
+            p, rel = self._refine(u, y, self._p, ynorm, allowance)
+        if rel > self.max_rel_residual:
+            p0 = (grid_delay(u, y, self.mu0, self.ts, self.tau_max), self.mu0)
+            p, rel = self._refine(u, y, p0, ynorm, allowance)
+        self.rel_residual = rel
+        if rel > self.max_rel_residual:
+            self._p = None
+            return DelayEstimate(math.nan, math.nan, False)
+        self._p = p
+        tau = p[0] - 0.5 * self.ts if self.input_hold == "zoh" else p[0]
+        return DelayEstimate(tau, p[1], True)
+
+    def _refine(
+        self, u: np.ndarray, y: np.ndarray, p0: tuple[float, float], ynorm: float, allowance: float
+    ) -> tuple[tuple[float, float], float]:
+        """Bounded least squares from p0; return ((τ, μ), relative residual net of ``allowance``)."""
+        ts = self.ts
+        lo = (0.0, MU_BOUNDS_S[0])
+        hi = (self.tau_max, MU_BOUNDS_S[1])
+        x0 = [min(max(p0[i], lo[i] + 1e-9), hi[i] - 1e-9) for i in range(2)]
+
+        def residual(p: np.ndarray) -> np.ndarray:
+            return simulate_delayed_motor(u, p[0], p[1], ts) - y
+
+        sol = least_squares(
+            residual, x0, bounds=(lo, hi), method="trf", x_scale=[ts, 0.01],
+            diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=60,
+        )
+        excess = max(2.0 * sol.cost - allowance, 0.0)
+        rel = math.sqrt(excess) / ynorm if ynorm > 0.0 else math.inf
+        return (float(sol.x[0]), float(sol.x[1])), rel
+
+
+def make_delay_estimator(
+    method: str,
+    ts: float,
+    onset_threshold_rad: float,
+    tau_max: float = 1.5,
+    mu0: float = 0.03,
+    cond_max: float = 1e13,
+    input_hold: str = "foh",
+    noise_std_rad: float = 0.0,
+) -> DelayEstimator:
+    """Build the delay estimator named by ``method``: "exact" (output error) or "pade"."""
+    if method == "exact":
+        return ExactDelayEstimator(
+            ts, tau_max, mu0, onset_threshold_rad, input_hold, noise_std_rad=noise_std_rad
+        )
+    if method == "pade":
+        return PadeDelayEstimator(ts, cond_max, onset_threshold_rad)
+    raise ValueError(f"estimator.delay_method must be 'exact' or 'pade', got {method!r}")

@@ -1,0 +1,118 @@
+"""The rig clock: ticks on absolute deadlines t0 + k·Ts (no drift), lateness measured per tick.
+
+A tick that starts after its deadline is late; it is still served (never skipped), so a stall is
+followed by back-to-back catch-up ticks and every tick counter value goes out once. Waiting sleeps
+(through a caller-supplied idle function, e.g. a bus receive with timeout) until ``spin_s`` before
+the deadline and busy-waits the rest, with the Linux timer slack cut to 1 ns.
+"""
+
+from __future__ import annotations
+
+import array
+import ctypes
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+PR_SET_TIMERSLACK = 29
+
+
+def tune_for_realtime(priority: int = 0) -> list[str]:
+    """Cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO; returns what worked."""
+    done = []
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+            done.append("timer slack 1 ns")
+    except OSError:
+        pass
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            done.append(f"SCHED_FIFO {priority}")
+        except (OSError, AttributeError):
+            pass
+    return done
+
+
+@dataclass(frozen=True)
+class LatenessStats:
+    """Tick lateness figures in microseconds and the late-tick count."""
+
+    ticks: int
+    late_ticks: int
+    p50_us: float
+    p99_us: float
+    max_us: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"ticks": self.ticks, "late_ticks": self.late_ticks, "p50_us": self.p50_us,
+                "p99_us": self.p99_us, "max_us": self.max_us}
+
+
+def lateness_stats(lateness_s: np.ndarray, late_threshold_s: float) -> LatenessStats:
+    """Summarise tick lateness samples [s]."""
+    if lateness_s.size == 0:
+        return LatenessStats(0, 0, float("nan"), float("nan"), float("nan"))
+    us = lateness_s * 1e6
+    return LatenessStats(
+        ticks=int(us.size),
+        late_ticks=int(np.count_nonzero(lateness_s > late_threshold_s)),
+        p50_us=float(np.percentile(us, 50)),
+        p99_us=float(np.percentile(us, 99)),
+        max_us=float(us.max()),
+    )
+
+
+class RigClock:
+    """Absolute-deadline periodic clock of period ``period_s``."""
+
+    def __init__(self, period_s: float, late_threshold_s: float, spin_s: float = 2e-4,
+                 now: Callable[[], float] = time.perf_counter) -> None:
+        self.period_s = period_s
+        self.late_threshold_s = late_threshold_s
+        self.spin_s = spin_s
+        self._now = now
+        self.tick = -1
+        self.t0: float | None = None
+        self.lateness = array.array("d")
+
+    def start(self, delay_s: float | None = None) -> None:
+        """Set tick 0's deadline ``delay_s`` (default one period) from now."""
+        self.t0 = self._now() + (self.period_s if delay_s is None else delay_s)
+        self.tick = -1
+
+    def deadline(self, tick: int) -> float:
+        assert self.t0 is not None, "start() the clock first"
+        return self.t0 + tick * self.period_s
+
+    def wait(self, idle: Callable[[float], None] | None = None) -> int:
+        """Block until the next tick's deadline (calling ``idle(timeout_s)`` meanwhile).
+
+        Returns the tick index. Call ``mark()`` once the tick's first frame is out.
+        """
+        self.tick += 1
+        target = self.deadline(self.tick)
+        while True:
+            remaining = target - self._now() - self.spin_s
+            if remaining <= 0:
+                break
+            if idle is not None:
+                idle(remaining)
+            else:
+                time.sleep(remaining)
+        while self._now() < target:
+            pass
+        return self.tick
+
+    def mark(self) -> float:
+        """Record and return the present tick's lateness: time past its deadline now [s]."""
+        late = self._now() - self.deadline(self.tick)
+        self.lateness.append(late)
+        return late
+
+    def stats(self) -> LatenessStats:
+        return lateness_stats(np.frombuffer(self.lateness, dtype=float), self.late_threshold_s)

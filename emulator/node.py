@@ -1,0 +1,162 @@
+"""The emulator process (``hil emulator``): drive, encoder and gauge amplifier as CAN nodes.
+
+Every 2 ms tick, on an absolute deadline: SYNC, ENCODER and GAUGE of the state at the tick go out
+first (pre-encoded at the end of the previous tick), then the newest valid DRIVE_CMD is handed to
+the drive state machine, the plant advances one tick, DRIVE_STATUS (10 ms) and HEARTBEAT (100 ms)
+go out at their periods and the ground truth row is recorded. Between ticks the node receives and
+checks frames (E2E, length, range, id); rejected frames are dropped and counted.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+
+from emulator.clock import RigClock
+from emulator.drive import Drive
+from emulator.plant import FlexibleLinkPlant, PlantParams
+from emulator.sensors import Encoder, GaugeAmplifier
+from emulator.truth import TruthWriter
+from protocol.bus import OwnEchoFilter
+from protocol.frames import FrameChecker, FrameEncoder, message
+from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, ticks
+
+OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
+RUNNING = 1
+
+
+class EmulatorNode:
+    """Runs the rig's emulated devices on ``bus`` until ``stop()`` or ``duration_s``."""
+
+    def __init__(self, cfg: dict[str, Any], bus: can.BusABC, trace_path: str | Path | None = None,
+                 on_second: Callable[[dict[str, Any]], None] | None = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
+        self.plant.reset()
+        self.encoder = Encoder.from_config(cfg)
+        self.gauge = GaugeAmplifier.from_config(cfg)
+        self.drive = Drive(watchdog_s=cfg["timing"]["watchdog_s"])
+        self.frames = FrameEncoder()
+        self.checker = FrameChecker()
+        self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
+        self.clock = RigClock(TS_S, cfg["timing"]["late_threshold_s"])
+        self.sent: Counter[str] = Counter()
+        self.truth = TruthWriter(trace_path) if trace_path else None
+        self.on_second = on_second
+        self._drive_cmd_id = message("DRIVE_CMD").frame_id
+        self._pending: dict[str, float] | None = None
+        self._next_frames: list[tuple[str, can.Message]] = []
+        self._stop = False
+
+    def stop(self) -> None:
+        """Ask the loop to end after the present tick (safe from a signal handler)."""
+        self._stop = True
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Serve ticks until stopped (or for ``duration_s``); flushes the trace at the end."""
+        last_tick = None if duration_s is None else round(duration_s / TS_S) - 1
+        status_every, heartbeat_every = ticks(DRIVE_STATUS_PERIOD_S), ticks(HEARTBEAT_PERIOD_S)
+        second = ticks(1.0)
+        self._prepare_sensor_frames(0)
+        self.clock.start()
+        try:
+            while not self._stop:
+                tick = self.clock.wait(self._receive)
+                self._send_prepared()
+                self._step(tick)
+                if tick % status_every == 0:
+                    self._send("DRIVE_STATUS", **self._status_signals(tick))
+                if tick % heartbeat_every == 0:
+                    self._send("HEARTBEAT_EMULATOR", NodeState=RUNNING,
+                               UptimeMs=round(tick * TS_S * 1000))
+                if self.on_second and tick % second == second - 1:
+                    self.on_second(self.snapshot())
+                if tick == last_tick:
+                    break
+                self._prepare_sensor_frames(tick + 1)
+        finally:
+            if self.truth:
+                self.truth.close()
+
+    def snapshot(self) -> dict[str, Any]:
+        """Counters and timing so far, for live summaries and reports."""
+        return {
+            "t_s": (self.clock.tick + 1) * TS_S,
+            "sent": dict(self.sent),
+            "received": dict(self.checker.counts),
+            "dropped": self.checker.dropped,
+            "lost_frames": self.checker.lost_frames,
+            "lateness": self.clock.stats().as_dict(),
+            "drive_state": self.drive.state,
+            "fault_code": self.drive.fault_code,
+            "theta_m_rad": self.plant.theta_m,
+            "gauge_true_nm": self.plant.gauge_torque,
+        }
+
+    # -- per tick -------------------------------------------------------------------------------
+
+    def _prepare_sensor_frames(self, tick: int) -> None:
+        gauge, saturated = self.gauge.read(self.plant.gauge_torque)
+        self._sample = (self.encoder.read(self.plant.theta_m), gauge)
+        low = tick & 0xFFFF
+        self._next_frames = [
+            ("SYNC", self.frames.encode("SYNC", Tick=tick)),
+            ("ENCODER", self.frames.encode("ENCODER", ThetaM=self._sample[0], Tick=low)),
+            ("GAUGE", self.frames.encode("GAUGE", GaugeTorque=gauge, Saturated=int(saturated),
+                                         Tick=low)),
+        ]
+
+    def _send_prepared(self) -> None:
+        for i, (name, frame) in enumerate(self._next_frames):
+            self.bus.send(frame)
+            self.sent[name] += 1
+            if i == 0:
+                self.clock.mark()
+
+    def _step(self, tick: int) -> None:
+        now = tick * TS_S
+        theta_m = self.plant.theta_m
+        if self._pending is not None:
+            cmd, self._pending = self._pending, None
+            self.drive.command(now, cmd["ThetaMRef"], bool(cmd["Enable"]),
+                               bool(cmd["FaultReset"]), theta_m)
+        set_point = self.drive.tick(now, theta_m)
+        self._voltage = self.plant.voltage(set_point)
+        if self.truth:
+            self.truth.write((tick, round(now, 6), set_point, theta_m, self.plant.theta_t,
+                              self.plant.gauge_torque, self._sample[1], self._sample[0],
+                              self.plant.params.payload_kg, self._voltage, self.drive.state,
+                              self.drive.fault_code))
+        self.plant.step(set_point)
+        self.gauge.advance(TS_S)
+
+    def _status_signals(self, tick: int) -> dict[str, float]:
+        limit = self.plant.params.voltage_limit_v
+        return {"State": self.drive.state, "FaultCode": self.drive.fault_code,
+                "MotorVoltage": max(-limit, min(limit, self._voltage)),
+                "VoltageSaturated": int(self.plant.saturated),
+                "RxDropped": self.checker.dropped % 65536, "SyncTick": tick & 0xFF}
+
+    def _send(self, name: str, **signals: float) -> None:
+        self.bus.send(self.frames.encode(name, **signals))
+        self.sent[name] += 1
+
+    # -- between ticks ----------------------------------------------------------------------------
+
+    def _receive(self, timeout_s: float) -> None:
+        frame = self.bus.recv(timeout_s)
+        while frame is not None:
+            self._handle(frame)
+            frame = self.bus.recv(0.0)
+
+    def _handle(self, frame: can.Message) -> None:
+        if self.echo.is_echo(frame) or frame.is_error_frame:
+            return
+        checked = self.checker.check(frame)
+        if checked.accepted and frame.arbitration_id == self._drive_cmd_id:
+            self._pending = checked.signals

@@ -1,0 +1,45 @@
+"""Opening the rig's CAN bus from the [bus] section of hil.toml (DESIGN.md §3).
+
+udp_multicast (default, multi-process without kernel CAN; buses are separated only by *port*, and a
+bus hears its own frames), socketcan (e.g. vcan0) or virtual (one process). Nodes that hear their
+own frames skip the ids they send (see ``OwnEchoFilter``).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import can
+
+
+def open_bus(bus_cfg: dict[str, Any]) -> can.BusABC:
+    """A python-can bus for ``bus_cfg`` = {interface, channel, port, bitrate}."""
+    interface = bus_cfg["interface"]
+    channel = bus_cfg["channel"]
+    if interface == "udp_multicast":
+        return can.Bus(interface="udp_multicast", channel=channel, port=bus_cfg["port"], fd=False)
+    if interface == "socketcan":
+        return can.Bus(interface="socketcan", channel=channel)
+    if interface == "virtual":
+        return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    raise ValueError(f"bus.interface = {interface!r}: must be udp_multicast, socketcan or virtual")
+
+
+def bus_from_env(bus_cfg: dict[str, Any], var: str = "HIL_BUS") -> dict[str, Any]:
+    """``bus_cfg`` overridden by ``$HIL_BUS`` = ``interface[:channel]``, e.g. ``socketcan:vcan0``."""
+    spec = os.environ.get(var)
+    if not spec:
+        return dict(bus_cfg)
+    interface, _, channel = spec.partition(":")
+    return {**bus_cfg, "interface": interface, "channel": channel or bus_cfg["channel"]}
+
+
+class OwnEchoFilter:
+    """Recognises the frames a node sent itself (udp_multicast loops them back)."""
+
+    def __init__(self, own_ids: set[int]) -> None:
+        self.own_ids = frozenset(own_ids)
+
+    def is_echo(self, frame: can.Message) -> bool:
+        return frame.arbitration_id in self.own_ids

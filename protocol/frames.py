@@ -1,0 +1,150 @@
+"""Frame codecs of the rig, through cantools with strict encoding, and the receiver-side checker.
+
+Every data frame is E2E protected (protocol.e2e). The checker classifies each received frame as
+ok, lost (accepted, frames missing before it), bad_crc, repeated, jump, wrong_length, unknown_id or
+out_of_range, and counts each class. Signal values are in the DBC's units (rad, N·m, V).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import can
+import cantools
+from cantools.database.can import Database, Message
+
+from protocol import e2e
+
+DBC_PATH = Path(__file__).with_name("flexhil.dbc")
+E2E_SIGNALS = ("Crc", "Counter")
+ACCEPTED = ("ok", "lost")
+VERDICTS = (
+    "ok", "lost", "bad_crc", "repeated", "jump", "wrong_length", "unknown_id", "out_of_range",
+)
+
+
+@lru_cache(maxsize=1)
+def database() -> Database:
+    """The rig's DBC, loaded once (strict: overlapping signals are an error)."""
+    return cantools.database.load_file(DBC_PATH, strict=True)
+
+
+def message(name: str) -> Message:
+    """The DBC message called ``name``."""
+    return database().get_message_by_name(name)
+
+
+class FrameEncoder:
+    """Encodes the frames one node sends, keeping one alive counter per frame."""
+
+    def __init__(self) -> None:
+        self._counters: dict[int, int] = {}
+
+    def encode(self, name: str, **signals: float) -> can.Message:
+        """A protected ``can.Message`` of frame ``name``; out-of-range values raise ValueError."""
+        msg = message(name)
+        counter = self._counters.get(msg.frame_id, -1) + 1
+        self._counters[msg.frame_id] = counter % e2e.COUNTER_MODULO
+        values = {sig.name: 0 for sig in msg.signals}
+        values.update(signals)
+        try:
+            data = bytearray(msg.encode(values, strict=True, scaling=True))
+        except cantools.database.EncodeError as err:
+            raise ValueError(f"{name}: {err}") from None
+        e2e.protect(data, msg.frame_id, self._counters[msg.frame_id])
+        return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
+
+
+@dataclass(frozen=True)
+class Checked:
+    """Result of checking one frame: verdict, frame name and decoded signals (when accepted)."""
+
+    verdict: str
+    name: str | None = None
+    signals: dict[str, float] = field(default_factory=dict)
+    lost: int = 0
+
+    @property
+    def accepted(self) -> bool:
+        return self.verdict in ACCEPTED
+
+
+class FrameChecker:
+    """Receiver-side integrity check with counts per verdict and lost-frame total."""
+
+    def __init__(self, max_delta: int = 3) -> None:
+        self.counts: Counter[str] = Counter()
+        self.lost_frames = 0
+        self._max_delta = max_delta
+        self._trackers: dict[int, e2e.CounterTracker] = {}
+
+    def check(self, frame: can.Message) -> Checked:
+        """Classify ``frame`` and, when it is accepted, decode it."""
+        result = self._classify(frame)
+        self.counts[result.verdict] += 1
+        self.lost_frames += result.lost
+        return result
+
+    @property
+    def dropped(self) -> int:
+        """Frames rejected for any reason."""
+        return sum(n for verdict, n in self.counts.items() if verdict not in ACCEPTED)
+
+    def _classify(self, frame: can.Message) -> Checked:
+        try:
+            msg = database().get_message_by_frame_id(frame.arbitration_id)
+        except KeyError:
+            return Checked("unknown_id")
+        if frame.is_extended_id or frame.dlc != msg.length:
+            return Checked("wrong_length", msg.name)
+        data = bytes(frame.data)
+        if not e2e.crc_ok(data, msg.frame_id):
+            return Checked("bad_crc", msg.name)
+        signals = msg.decode(data, decode_choices=False, scaling=True)
+        if not _in_range(msg, signals):
+            return Checked("out_of_range", msg.name)
+        tracker = self._trackers.setdefault(msg.frame_id, e2e.CounterTracker(self._max_delta))
+        verdict, lost = tracker.step(int(signals["Counter"]))
+        return Checked(verdict, msg.name, signals, lost)
+
+    def reset_sequence(self, frame_id: int | None = None) -> None:
+        """Forget the counter history (of one id, or all), e.g. after a sender restarts."""
+        if frame_id is None:
+            self._trackers.clear()
+        else:
+            self._trackers.pop(frame_id, None)
+
+
+def _in_range(msg: Message, signals: dict[str, float]) -> bool:
+    for sig in msg.signals:
+        value = signals[sig.name]
+        if sig.minimum is not None and value < sig.minimum - abs(sig.scale) / 2:
+            return False
+        if sig.maximum is not None and value > sig.maximum + abs(sig.scale) / 2:
+            return False
+    return True
+
+
+def cycle_time_s(name: str) -> float:
+    """The DBC cycle time (GenMsgCycleTime) of frame ``name`` in seconds."""
+    return message(name).cycle_time / 1000.0
+
+
+def bits_on_wire(dlc: int) -> int:
+    """Worst-case bits of a classic standard-id data frame with ``dlc`` bytes, stuffing included."""
+    payload = 34 + 8 * dlc
+    return payload + (payload - 1) // 4 + 13
+
+
+def choice_values(frame: str, signal: str) -> dict[str, int]:
+    """The DBC value table of ``frame.signal`` as name -> raw value."""
+    choices = message(frame).get_signal_by_name(signal).choices or {}
+    return {str(name): int(raw) for raw, name in choices.items()}
+
+
+def choice_names(frame: str, signal: str) -> dict[int, str]:
+    """The DBC value table of ``frame.signal`` as raw value -> name."""
+    return {raw: name for name, raw in choice_values(frame, signal).items()}

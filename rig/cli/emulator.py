@@ -1,0 +1,47 @@
+"""``hil emulator``: run the emulated drive, encoder and gauge amplifier on the configured bus."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from typing import Any
+
+from emulator.clock import tune_for_realtime
+from emulator.node import EmulatorNode
+from protocol.bus import open_bus
+from rig import config
+from rig.cli.summary import format_emulator_line, print_emulator_summary
+
+
+def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser("emulator", parents=[common], help="run the rig emulator on the bus")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--trace", default=None, metavar="FILE", help="ground-truth CSV, one row a tick")
+    p.add_argument("--quiet", action="store_true", help="no live summary")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = config.load(args.config, args.overrides)
+    if args.duration is not None and args.duration <= 0:
+        print(f"error: --duration = {args.duration}: must be > 0", file=sys.stderr)
+        return 2
+    tuned = tune_for_realtime()
+    bus = open_bus(cfg["bus"])
+    live = None if args.quiet else (lambda snap: print(format_emulator_line(snap), flush=True))
+    node = EmulatorNode(cfg, bus, trace_path=args.trace, on_second=live)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: node.stop())
+    if not args.quiet:
+        bus_cfg = cfg["bus"]
+        print(f"emulator on {bus_cfg['interface']} {bus_cfg['channel']}:{bus_cfg['port']} "
+              f"({', '.join(tuned) or 'default scheduling'}); Ctrl-C stops", flush=True)
+    try:
+        node.run(args.duration)
+    finally:
+        bus.shutdown()
+    if not args.quiet:
+        print_emulator_summary(node.snapshot())
+    return 0

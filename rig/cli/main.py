@@ -1,0 +1,44 @@
+"""Entry point of the ``hil`` command: common options, subcommand dispatch, one-line errors.
+
+Exit codes: 0 success, 1 a run whose expectations failed, 2 bad input (configuration, arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from rig.cli import bench, emulator
+from rig.errors import ConfigError
+
+SUBCOMMANDS = (emulator, bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--config", default="hil.toml", metavar="FILE",
+                        help="configuration file (default ./hil.toml)")
+    common.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="override a configuration key (repeatable)")
+    parser = argparse.ArgumentParser(prog="hil", description="flexhil CAN HIL rig emulator")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in SUBCOMMANDS:
+        module.register(subparsers, common)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

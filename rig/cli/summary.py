@@ -1,0 +1,42 @@
+"""Text summaries of running processes for the terminal."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from protocol.frames import choice_names
+
+_STATES = choice_names("DRIVE_STATUS", "State")
+_FAULTS = choice_names("DRIVE_STATUS", "FaultCode")
+
+
+def format_emulator_line(snap: dict[str, Any]) -> str:
+    """One line per second: time, frames sent, frames received/dropped, lateness, drive state."""
+    sent = snap["sent"]
+    late = snap["lateness"]
+    return (f"t={snap['t_s']:7.2f}s  sent SYNC {sent.get('SYNC', 0)} ENC {sent.get('ENCODER', 0)}"
+            f" GAUGE {sent.get('GAUGE', 0)}  rx ok {snap['received'].get('ok', 0)}"
+            f" dropped {snap['dropped']}  late {late['late_ticks']}"
+            f" p99 {late['p99_us']:.0f}us  drive {_STATES[snap['drive_state']]}"
+            f"/{_FAULTS[snap['fault_code']]}")
+
+
+def print_emulator_summary(snap: dict[str, Any]) -> None:
+    """Final table of an emulator run."""
+    table = Table(title=f"emulator: {snap['t_s']:.2f} s of rig time")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for name, count in sorted(snap["sent"].items()):
+        table.add_row(f"sent {name}", str(count))
+    for verdict, count in sorted(snap["received"].items()):
+        table.add_row(f"received {verdict}", str(count))
+    table.add_row("lost frames (counter gaps)", str(snap["lost_frames"]))
+    late = snap["lateness"]
+    table.add_row("tick lateness p50 / p99 / max",
+                  f"{late['p50_us']:.0f} / {late['p99_us']:.0f} / {late['max_us']:.0f} us")
+    table.add_row("late ticks", f"{late['late_ticks']} of {late['ticks']}")
+    table.add_row("drive", f"{_STATES[snap['drive_state']]} / {_FAULTS[snap['fault_code']]}")
+    Console().print(table)

@@ -1,0 +1,186 @@
+"""Loading and validation of hil.toml (the single source of defaults) with --set overrides.
+
+Every key of hil.toml has a rule here; a value that breaks its rule, an unknown key or a missing
+key raises ConfigError, whose message reads ``hil.toml: plant.payload_kg = -1: must be > 0``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from rig.errors import MISSING, ConfigError
+
+DEFAULT_PATH = Path("hil.toml")
+
+POS, NONNEG, FRACTION = ">0", ">=0", (0.0, 1.0)
+BUSES = ("udp_multicast", "socketcan", "virtual")
+
+# key path -> (type, rule); rule: ">0", ">=0", (lo, hi) inclusive, a tuple of choices, or None.
+RULES: dict[str, tuple[type, Any]] = {
+    "rig.name": (str, "identifier"),
+    "bus.interface": (str, BUSES),
+    "bus.channel": (str, "nonempty"),
+    "bus.port": (int, (1024, 65535)),
+    "bus.bitrate": (int, (10_000, 1_000_000)),
+    "timing.watchdog_s": (float, (0.004, 10.0)),
+    "timing.sensor_stale_s": (float, (0.002, 10.0)),
+    "timing.late_threshold_s": (float, (1e-6, 0.002)),
+    "plant.payload_kg": (float, POS),
+    "plant.length_m": (float, POS),
+    "plant.stiffness_nm_per_rad": (float, POS),
+    "plant.damping_ratio": (float, (0.0, 0.5)),
+    "motor.inertia_kgm2": (float, POS),
+    "motor.viscous_nms_per_rad": (float, NONNEG),
+    "motor.coulomb_nm": (float, NONNEG),
+    "motor.torque_constant_nm_per_v": (float, POS),
+    "motor.gear_ratio": (float, POS),
+    "motor.voltage_limit_v": (float, (0.1, 32.0)),
+    "drive.mu_s": (float, (0.004, 1.0)),
+    "drive.integral_pole_rad_s": (float, NONNEG),
+    "encoder.lsb_rad": (float, (1e-5, 0.01)),
+    "gauge.offset_nm": (float, (-5.0, 5.0)),
+    "gauge.drift_nm_per_s": (float, (-1.0, 1.0)),
+    "gauge.noise_std_nm": (float, NONNEG),
+    "gauge.saturation_nm": (float, (0.01, 10.0)),
+    "gauge.seed": (int, NONNEG),
+    "link.forward_delay_s": (float, (0.0, 5.0)),
+    "link.return_delay_s": (float, (0.0, 5.0)),
+    "link.jitter_s": (float, (0.0, 0.5)),
+    "link.loss": (float, FRACTION),
+    "link.endpoint": (str, "nonempty"),
+    "estimator.delay_method": (str, ("exact", "pade")),
+    "estimator.tau_max_s": (float, (0.01, 5.0)),
+    "estimator.fit_every_ticks": (int, (1, 1000)),
+    "estimator.cond_max": (float, POS),
+    "sentinel.omega.lambda1": (float, (1e-6, 1.0)),
+    "sentinel.omega.lambda2": (float, (1e-6, 1.0)),
+    "sentinel.omega.delta": (float, POS),
+    "sentinel.tau.lambda1": (float, (1e-6, 1.0)),
+    "sentinel.tau.lambda2": (float, (1e-6, 1.0)),
+    "sentinel.tau.delta": (float, POS),
+    "sentinel.tau.every_ticks": (int, (1, 1000)),
+    "tuning.rule": (str, ("scaled", "paper")),
+    "tuning.phase_margin_deg": (float, (1.0, 179.0)),
+    "tuning.crossover_ratio": (float, (1.01, 10.0)),
+    "tuning.paper_crossover_rad_s": (float, POS),
+    "fractional.band_low_rad_s": (float, POS),
+    "fractional.band_high_rad_s": (float, POS),
+    "fractional.order": (int, (1, 20)),
+    "fractional.derivative_pole_rad_s": (float, POS),
+    "smith.predictor": (str, ("filtered", "plain")),
+    "smith.filter_tf_s": (float, POS),
+    "smith.omega0_rad_s": (float, POS),
+    "smith.tau0_s": (float, (0.0, 5.0)),
+    "smith.mu0_s": (float, (0.0, 1.0)),
+    "smith.k0_nm_per_rad": (float, POS),
+    "smith.adaptive": (bool, None),
+}
+
+
+def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict[str, Any]:
+    """Parse ``path``, apply ``KEY=VALUE`` overrides, validate every key; returns a nested dict."""
+    path = Path(path)
+    source = path.name
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(source, "(file)", str(path), "file not found (use --config FILE)") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(source, "(file)", str(path), f"not valid TOML: {err}") from None
+    for item in overrides:
+        apply_override(data, item)
+    validate(data, source)
+    return data
+
+
+def apply_override(data: dict[str, Any], item: str) -> None:
+    """Apply one ``KEY=VALUE`` override; VALUE is read as a TOML value, else as a string."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError("--set", item, text, "expected KEY=VALUE, e.g. plant.payload_kg=0.1")
+    if key not in RULES:
+        raise ConfigError("--set", key, parse_value(text.strip()), "unknown key")
+    *sections, leaf = key.split(".")
+    node = data
+    for name in sections:
+        node = node.setdefault(name, {})
+    node[leaf] = parse_value(text.strip())
+
+
+def parse_value(text: str) -> Any:
+    """A TOML scalar (number, bool, quoted string) or, failing that, the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def validate(data: dict[str, Any], source: str = "hil.toml") -> None:
+    """Check types, ranges and choices of every key; reject unknown and missing keys."""
+    flat = dict(_flatten(data))
+    for key, value in flat.items():
+        if key not in RULES:
+            raise ConfigError(source, key, value, "unknown key")
+    for key, (kind, rule) in RULES.items():
+        value = flat.get(key, MISSING)
+        if value is MISSING:
+            raise ConfigError(source, key, MISSING, "missing key")
+        _set(data, key, _check(source, key, value, kind, rule))
+
+
+def _flatten(node: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
+    for name, value in node.items():
+        key = f"{prefix}{name}"
+        if isinstance(value, dict):
+            yield from _flatten(value, key + ".")
+        else:
+            yield key, value
+
+
+def _set(data: dict[str, Any], key: str, value: Any) -> None:
+    *sections, leaf = key.split(".")
+    for name in sections:
+        data = data[name]
+    data[leaf] = value
+
+
+def _check(source: str, key: str, value: Any, kind: type, rule: Any) -> Any:
+    coerced = _coerce(source, key, value, kind)
+    problem = _rule_problem(coerced, rule)
+    if problem:
+        raise ConfigError(source, key, value, problem)
+    return coerced
+
+
+def _coerce(source: str, key: str, value: Any, kind: type) -> Any:
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if kind is int and isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, kind) and not (kind is not bool and isinstance(value, bool)):
+        return value
+    names = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+    raise ConfigError(source, key, value, f"must be {names[kind]}")
+
+
+def _rule_problem(value: Any, rule: Any) -> str | None:
+    if rule is None:
+        return None
+    if rule == POS:
+        return None if value > 0 else "must be > 0"
+    if rule == NONNEG:
+        return None if value >= 0 else "must be >= 0"
+    if rule == "nonempty":
+        return None if value.strip() else "must not be empty"
+    if rule == "identifier":
+        ok = value.replace("-", "").replace("_", "").isalnum()
+        return None if ok else "must be letters, digits, '-' or '_'"
+    if isinstance(rule, tuple) and isinstance(rule[0], str):
+        return None if value in rule else "must be one of " + ", ".join(rule)
+    lo, hi = rule
+    return None if lo <= value <= hi else f"must be in [{lo:g}, {hi:g}]"

@@ -1,0 +1,49 @@
+"""hil.toml loading: every key validated, one-line errors naming key, value and rule."""
+
+import subprocess
+import sys
+
+import pytest
+
+from rig import config
+from rig.errors import ConfigError
+
+
+def test_defaults_load_and_every_rule_has_a_default():
+    cfg = config.load()
+    assert cfg["plant"]["payload_kg"] == 0.05
+    assert cfg["bus"]["interface"] == "udp_multicast"
+
+
+@pytest.mark.parametrize("override, message", [
+    ("plant.payload_kg=-1", "hil.toml: plant.payload_kg = -1: must be > 0"),
+    ("bus.interface=can", 'hil.toml: bus.interface = "can": must be one of'),
+    ("bus.port=80", "hil.toml: bus.port = 80: must be in [1024, 65535]"),
+    ("link.loss=1.5", "hil.toml: link.loss = 1.5: must be in [0, 1]"),
+    ("smith.adaptive=1", "hil.toml: smith.adaptive = 1: must be true or false"),
+    ("plant.mass=3", "--set: plant.mass = 3: unknown key"),
+])
+def test_bad_values_name_key_value_and_rule(override, message):
+    with pytest.raises(ConfigError) as err:
+        config.load(overrides=[override])
+    assert str(err.value).startswith(message)
+
+
+def test_unknown_and_missing_keys_in_file(tmp_path):
+    text = open("hil.toml").read()
+    bad = tmp_path / "hil.toml"
+    bad.write_text(text.replace("[plant]", "[plant]\npayload_g = 50"))
+    with pytest.raises(ConfigError, match="plant.payload_g = 50: unknown key"):
+        config.load(bad)
+    bad.write_text(text.replace("payload_kg = 0.05", ""))
+    with pytest.raises(ConfigError, match=r"plant.payload_kg = \(missing\): missing key"):
+        config.load(bad)
+
+
+def test_cli_prints_one_line_and_exits_2():
+    proc = subprocess.run([sys.executable, "-m", "rig.cli.main", "emulator", "--duration", "1",
+                           "--set", "plant.payload_kg=-1"], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "error: hil.toml: plant.payload_kg = -1: must be > 0"
+    assert "Traceback" not in proc.stderr
