@@ -1,1 +1,1 @@
-"""The rig emulator: plant physics, sensors, drive state machine, rig clock and the emulator node."""
+"""The rig emulator: plant physics, sensors, drive state machine, rig clock and node."""

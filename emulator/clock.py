@@ -18,13 +18,20 @@ from dataclasses import dataclass
 import numpy as np
 
 PR_SET_TIMERSLACK = 29
+MCL_CURRENT, MCL_FUTURE = 1, 2
 
 
 def tune_for_realtime(priority: int = 0) -> list[str]:
-    """Cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO; returns what worked."""
+    """Lock memory, cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO.
+
+    Locking matters on hosts that page out cold memory (e.g. DAMON pageout): a page fault on the
+    tick path stalls the clock for milliseconds. Returns what worked.
+    """
     done = []
     try:
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            done.append("memory locked")
         if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
             done.append("timer slack 1 ns")
     except OSError:

@@ -51,7 +51,7 @@ class Drive:
     def tick(self, now_s: float, theta_m_rad: float) -> float:
         """Check the watchdog at ``now_s``; returns the set point to apply this tick [rad]."""
         if self.state == ENABLED and (self.last_command_s is None
-                                      or now_s - self.last_command_s > self.watchdog_s):
+                                      or now_s - self.last_command_s >= self.watchdog_s - 1e-9):
             self._leave_enabled(FAULT, WATCHDOG, theta_m_rad)
             self.faulted_at_s = now_s
         return self.set_point_rad if self.state == ENABLED else self.hold_rad

@@ -68,6 +68,7 @@ class EmulatorNode:
             while not self._stop:
                 tick = self.clock.wait(self._receive)
                 self._send_prepared()
+                self._receive(0.0)  # catch-up ticks after a stall have no idle time
                 self._step(tick)
                 if tick % status_every == 0:
                     self._send("DRIVE_STATUS", **self._status_signals(tick))

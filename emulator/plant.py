@@ -12,8 +12,8 @@ The gains place the closed motor loop at J_L(s + 1/mu)²(s + p), so theta_m/thet
 exactly for the linear part (Gamma and friction act as disturbances that the loop rejects).
 
 Integration: exact discretisation (matrix exponential) over each 2 ms tick with the set point held
-(ZOH, as the drive applies the newest set point at each tick) and the Coulomb torque held. The linear
-dynamics are then exact at any tick length; only the friction switching is resolved to a tick:
+(ZOH, as the drive applies the newest set point at each tick) and the Coulomb torque held. The
+linear dynamics are then exact at any tick length; only friction switching is resolved to a tick:
 a velocity sign change ends the tick at rest, and a motor at rest stays stuck while the torque on it
 is within Gamma_c,L (stick-slip). Voltage saturation switches to open-loop voltage with the
 integrator frozen (anti-windup) for that tick.

@@ -27,7 +27,7 @@ def open_bus(bus_cfg: dict[str, Any]) -> can.BusABC:
 
 
 def bus_from_env(bus_cfg: dict[str, Any], var: str = "HIL_BUS") -> dict[str, Any]:
-    """``bus_cfg`` overridden by ``$HIL_BUS`` = ``interface[:channel]``, e.g. ``socketcan:vcan0``."""
+    """``bus_cfg`` overridden by ``$HIL_BUS`` = ``interface[:channel]`` (e.g. socketcan:vcan0)."""
     spec = os.environ.get(var)
     if not spec:
         return dict(bus_cfg)

@@ -26,7 +26,7 @@ def protect(data: bytearray, data_id: int, counter: int) -> None:
 
 
 def crc_ok(data: bytes, data_id: int) -> bool:
-    """True when byte 0 holds the profile 1 CRC of the rest of the frame."""
+    """True when byte 0 holds the profile 1 CRC of the frame."""
     return e2e_p01_check(bytearray(data), data_id)
 
 
@@ -39,7 +39,7 @@ def counter_of(data: bytes) -> int:
 class CounterTracker:
     """Receiver-side alive-counter check of one frame id (profile 1 semantics).
 
-    ``max_delta`` is the largest counter step still accepted: a step of 1 is in sequence, 2..max_delta
+    ``max_delta`` is the largest accepted counter step: a step of 1 is in sequence, 2..max_delta
     means frames were lost in between (accepted, gap counted), 0 is a repeated frame, larger is a
     jump (dropped; the tracker resynchronises on the frame).
     """

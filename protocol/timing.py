@@ -1,4 +1,4 @@
-"""Timing constants of the rig, read from the DBC cycle times (the single source of frame periods)."""
+"""Timing constants of the rig, read from the DBC cycle times (the source of frame periods)."""
 
 from protocol.frames import cycle_time_s
 

@@ -88,7 +88,8 @@ def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict
         with path.open("rb") as fh:
             data = tomllib.load(fh)
     except FileNotFoundError:
-        raise ConfigError(source, "(file)", str(path), "file not found (use --config FILE)") from None
+        rule = "file not found (use --config FILE)"
+        raise ConfigError(source, "(file)", str(path), rule) from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(source, "(file)", str(path), f"not valid TOML: {err}") from None
     for item in overrides:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 from emulator.clock import tune_for_realtime
@@ -19,6 +21,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
     p.add_argument("--trace", default=None, metavar="FILE", help="ground-truth CSV, one row a tick")
+    p.add_argument("--summary", default=None, metavar="FILE",
+                   help="write the final counters and timing as JSON")
     p.add_argument("--quiet", action="store_true", help="no live summary")
     p.set_defaults(func=run)
 
@@ -42,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
         node.run(args.duration)
     finally:
         bus.shutdown()
+        snapshot = node.snapshot()
+        if args.summary:
+            Path(args.summary).write_text(json.dumps(snapshot, indent=1))
     if not args.quiet:
-        print_emulator_summary(node.snapshot())
+        print_emulator_summary(snapshot)
     return 0

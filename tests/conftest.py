@@ -1,0 +1,68 @@
+"""Shared fixtures: a private udp_multicast port per test and real emulator processes."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from protocol.bus import open_bus
+from rig import config
+
+REPO = Path(__file__).resolve().parents[1]
+_ports = itertools.count(41000 + (os.getpid() % 400) * 20)
+
+
+@pytest.fixture
+def port() -> int:
+    """A udp_multicast port no other test of this session uses (buses are separated by port)."""
+    return next(_ports)
+
+
+@pytest.fixture
+def fresh_port():
+    """A function returning another private port at each call."""
+    return lambda: next(_ports)
+
+
+@pytest.fixture
+def bus_cfg(port: int) -> dict:
+    return {**config.load(REPO / "hil.toml")["bus"], "port": port}
+
+
+@pytest.fixture
+def test_bus(bus_cfg: dict):
+    """The test process's own node on the rig bus."""
+    bus = open_bus(bus_cfg)
+    yield bus
+    bus.shutdown()
+
+
+def start_hil(*args: str, port: int, log: Path) -> subprocess.Popen:
+    """Start ``hil ARGS --set bus.port=PORT`` as a separate process, output to ``log``."""
+    cmd = [sys.executable, "-m", "rig.cli.main", *args, "--set", f"bus.port={port}"]
+    fh = open(log, "w")  # noqa: SIM115 - owned by the process
+    return subprocess.Popen(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT)
+
+
+def wait_for_frame(bus: can.BusABC, frame_id: int, timeout_s: float = 20.0) -> can.Message:
+    """The first frame with ``frame_id`` heard on ``bus`` (fails the test on timeout)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        frame = bus.recv(0.1)
+        if frame is not None and frame.arbitration_id == frame_id:
+            return frame
+    pytest.fail(f"no frame 0x{frame_id:X} within {timeout_s} s")
+
+
+def stop(proc: subprocess.Popen, timeout_s: float = 20.0) -> int:
+    """Ask ``proc`` to stop (SIGTERM) and wait for it."""
+    if proc.poll() is None:
+        proc.terminate()
+    return proc.wait(timeout_s)
