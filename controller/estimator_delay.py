@@ -2,8 +2,8 @@
 
 Two estimators share one contract: ``update(theta_ref_rad, theta_m_rad)`` stores or accumulates one
 sample in O(1) (θm* the motor command, θm the encoder, both in rad), ``fit() -> DelayEstimate``
-(τ [s], μ [s], valid) is run by the caller every ``fit_every_ticks``. Neither knows anything before
-the motor has moved (|θm − θm(0)| > ``onset_threshold_rad``): nothing about τ is knowable before onset.
+(τ [s], μ [s], valid) is run by the caller every ``fit_every_ticks``. Neither estimates anything
+before the motor has moved (|θm − θm(0)| > ``onset_threshold_rad``): τ is unknowable before onset.
 
 * :class:`PadeDelayEstimator` — estimator 1 in its corrected, identifiable 4-parameter form
   τμ²·α1 + μ(μ+τ)·β1 + μ·γ1 + τ·λ1 = σ1 (MATH.md §3), linear LS with column scaling, then the
@@ -210,7 +210,7 @@ class PadeDelayEstimator:
 
 
 def motor_foh_filter(mu: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact FOH (triangle-hold) discretisation of M(s) = 1/(1+μs)²: numerator, denominator in z⁻¹."""
+    """Exact FOH (triangle-hold) discretisation of M(s) = 1/(1+μs)²: (b, a) in powers of z⁻¹."""
     q = math.exp(-ts / mu)
     c = 2.0 * mu / ts
     b = np.array([1.0 - c + q + q * c, c * (1.0 - q * q) - 4.0 * q, q * (q + q * c + 1.0 - c)])
@@ -228,7 +228,7 @@ def simulate_delayed_motor(u: np.ndarray, tau: float, mu: float, ts: float) -> n
 
 
 def grid_delay(u: np.ndarray, y: np.ndarray, mu: float, ts: float, tau_max: float) -> float:
-    """Best integer-sample delay τ = d·Ts, d·Ts < tau_max, at fixed μ (least squares over shifts)."""
+    """Best integer-sample delay τ = d·Ts < tau_max at fixed μ (least squares over shifts)."""
     n = len(y)
     y0 = lfilter(*motor_foh_filter(mu, ts), u)
     shifts = max(1, min(n, math.ceil(tau_max / ts - 1e-9)))
@@ -266,8 +266,11 @@ class ExactDelayEstimator:
         self.fit_durations_s: list[float] = []
         self.reset()
 
-    def reset(self) -> None:
-        """Forget all samples and the warm start (the system must be at rest at the next sample)."""
+    def reset(self, mu0: float | None = None) -> None:
+        """Forget all samples and the warm start (the system must be at rest at the next sample);
+        ``mu0`` [s] replaces the grid-search μ (e.g. the current μ* in closed loop)."""
+        if mu0 is not None:
+            self.mu0 = min(max(mu0, MU_BOUNDS_S[0]), MU_BOUNDS_S[1])
         self._ref: list[float] = []
         self._meas: list[float] = []
         self._p: tuple[float, float] | None = None
@@ -319,7 +322,7 @@ class ExactDelayEstimator:
     def _refine(
         self, u: np.ndarray, y: np.ndarray, p0: tuple[float, float], ynorm: float, allowance: float
     ) -> tuple[tuple[float, float], float]:
-        """Bounded least squares from p0; return ((τ, μ), relative residual net of ``allowance``)."""
+        """Bounded least squares from p0; return ((τ, μ), relative residual net of allowance)."""
         ts = self.ts
         lo = (0.0, MU_BOUNDS_S[0])
         hi = (self.tau_max, MU_BOUNDS_S[1])

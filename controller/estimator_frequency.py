@@ -74,7 +74,7 @@ class FrequencyEstimator:
         self.reset()
 
     def reset(self) -> None:
-        """Restart: zero chains and Gram, local time t = 0 and new first sample at the next update."""
+        """Restart: zero chains and Gram; the next update is t = 0 and the new first sample."""
         self._ca.reset()
         self._cb.reset()
         self._cg.reset()

@@ -23,6 +23,15 @@ import numpy as np
 from scipy import signal
 
 
+def resolve_ts(ts_s: float | None) -> float:
+    """Ts [s]: ts_s if given, else the rig tick (SYNC cycle time of protocol/flexhil.dbc)."""
+    if ts_s is not None:
+        return float(ts_s)
+    from protocol.timing import TS_S  # lazy: loads the DBC
+
+    return TS_S
+
+
 @dataclass(frozen=True, slots=True)
 class FractionalSettings:
     """Band limits of D^α: Oustaloup band [rad/s], order N, derivative pole p [rad/s]."""
@@ -91,7 +100,7 @@ class FractionalDerivative:
         order: int,
         derivative_pole_rad_s: float,
     ) -> None:
-        """alpha ∈ (0, 2); ts_s [s]; Oustaloup band [rad/s] and order N; derivative pole p [rad/s]."""
+        """alpha ∈ (0, 2); ts_s [s]; Oustaloup band [rad/s], order N; derivative pole p [rad/s]."""
         _check(alpha, ts_s, band_low_rad_s, band_high_rad_s, order, derivative_pole_rad_s)
         self.alpha = float(alpha)
         self.ts_s = float(ts_s)
@@ -126,9 +135,11 @@ class FractionalDerivative:
         )
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any], alpha: float) -> FractionalDerivative:
-        """Build from the parsed hil.toml ([fractional], timing.ts_s) and a given α."""
-        return cls.from_settings(alpha, cfg["timing"]["ts_s"], FractionalSettings.from_config(cfg))
+    def from_config(
+        cls, cfg: dict[str, Any], alpha: float, ts_s: float | None = None
+    ) -> FractionalDerivative:
+        """Build from the parsed hil.toml [fractional], α and Ts [s] (default: the rig tick)."""
+        return cls.from_settings(alpha, resolve_ts(ts_s), FractionalSettings.from_config(cfg))
 
     @property
     def settings(self) -> FractionalSettings:
@@ -136,6 +147,17 @@ class FractionalDerivative:
         return FractionalSettings(
             self.band_low_rad_s, self.band_high_rad_s, self.order, self.derivative_pole_rad_s
         )
+
+    @property
+    def full_sos(self) -> np.ndarray:
+        """The whole filter as SOS rows [b0 b1 b2 1 a1 a2]: derivative stage, then O(z)."""
+        deriv = np.array([[self._g, -self._g, 0.0, 1.0, self._a, 0.0]])
+        return np.vstack([deriv, self.sos])
+
+    @property
+    def last_input(self) -> float:
+        """The previous input sample (the derivative stage's memory)."""
+        return self._x_prev
 
     def reset_to(self, x0: float) -> None:
         """Memory at rest for a constant input x0 since −∞ (output 0 exactly, no kick)."""

@@ -6,10 +6,11 @@ the trace tick by tick through the same per-tick code the controller runs:
 * the delay estimator (``delay_method``) from the trace start (the rig is at rest there), fitted
   every ``fit_every_ticks``, its latest estimate offered to the τ sentinel; μ is the μ̂ of the
   estimate that locked τ;
-* estimator 2 started at motion onset (first |θm − θm(0)| > ``onset_threshold_lsb`` LSB) by default,
-  which is how MATH.md §8 reports its figures (noise-free: sentinel 0.486 s after onset at −0.013 %);
-  ``frequency_start = "start"`` starts it at the first sample instead (faster lock, 0.29 s). k is the
-  k̂ of the estimate that locked ω. Each estimator stops when its sentinel latches (MATH.md §5).
+* estimator 2 started at motion onset (first |θm − θm(0)| > ``onset_threshold_lsb`` LSB) by
+  default, which is how MATH.md §8 reports its figures (noise-free: sentinel 0.486 s after onset
+  at −0.013 %); ``frequency_start = "start"`` starts it at the first sample instead (faster lock,
+  0.29 s). k is the k̂ of the estimate that locked ω. Each estimator stops when its sentinel
+  latches (MATH.md §5).
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ class IdentifySettings:
     def __post_init__(self) -> None:
         if self.frequency_start not in ("onset", "start"):
             raise ValueError(
-                f"estimator.frequency_start must be 'onset' or 'start', got {self.frequency_start!r}"
+                "estimator.frequency_start must be 'onset' or 'start', "
+                f"got {self.frequency_start!r}"
             )
         if self.fit_every_ticks < 1:
             raise ValueError(f"estimator.fit_every_ticks must be >= 1, got {self.fit_every_ticks}")

@@ -7,10 +7,10 @@ P_n[x] := L⁻¹{ s⁻³ d³/ds³ [sⁿ X(s)] }, with I_p the p-fold integral fr
     P2[x] = −I1[t³x] + 6 I2[t²x] − 6 I3[t x]
     P3[x] = −t³x     + 9 I1[t²x] − 18 I2[t x] + 6 I3[x]
 
-A regressor is one :class:`Chain`  r = g0 + z1,  ż1 = g1 + z2,  ż2 = g2 + z3,  ż3 = g3, with zero state
-at the (re)start and a trapezoidal discretisation, so r = g0 + I1[g1] + I2[g2] + I3[g3]. Time t is the
-local time in s since the (re)start; the unit of r is (unit of x)·s³ for every P_n. The per-sample
-path uses plain Python floats only (O(1), about 1 µs per chain).
+A regressor is one :class:`Chain` r = g0 + z1, ż1 = g1 + z2, ż2 = g2 + z3, ż3 = g3, with zero
+state at the (re)start and a trapezoidal discretisation, so r = g0 + I1[g1] + I2[g2] + I3[g3].
+Time t is the local time in s since the (re)start; the unit of r is (unit of x)·s³ for every P_n.
+The per-sample path uses plain Python floats only (O(1), about 1 µs per chain).
 """
 
 from __future__ import annotations

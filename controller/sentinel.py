@@ -3,11 +3,12 @@
     Z_j = λ1·X_j + (1−λ1)·Z_{j−1},   S_j = sqrt(λ2·(X_j − Z_j)² + (1−λ2)·S²_{j−1}),
     Z_1 = X_1,  S_1 = |X_1|,  converged when S_j/|Z_j| ≤ δ.
 
-Only valid estimates are fed; the first convergence latches the estimate X_j that triggered it (the
-last, best-informed value, from which companion parameters such as k̂ or μ̂ are also taken). S_1 = |X_1|
-puts a floor on the declaration: a constant X converges at j = 1 + ceil(2 ln δ / ln(1−λ2)), i.e.
-132 fed samples after the first for λ2 = 0.1, δ = 1e-3. With ``every`` = N the sentinel looks at
-one call in N (calls are counted whether the estimate is valid or not, so N is a tick period).
+Only valid estimates are fed; the first convergence latches the estimate X_j that triggered it
+(the last, best-informed value, from which companion parameters such as k̂ or μ̂ are also taken).
+S_1 = |X_1| puts a floor on the declaration: a constant X converges at
+j = 1 + ceil(2 ln δ / ln(1−λ2)), i.e. 132 fed samples after the first for λ2 = 0.1, δ = 1e-3.
+With ``every`` = N the sentinel looks at one call in N (calls are counted whether the estimate is
+valid or not, so N is a tick period).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Smith predictor with fractional feedback R = Kd·D^α (MATH.md §7, reconstruction of Fig. 7, eq. 30).
+"""Smith predictor with fractional feedback R = Kd·D^α (MATH.md §7: reconstructed Fig. 7, eq. 30).
 
     u = θm* = r − Kd·D^α[ŷ],   y_meas = θm,enc − Γ̂/k̂,   e = y_meas − G*e^(−τ*s)u
     plain:     ŷ = G*u + e
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import linalg, signal
 
-from controller.fractional import FractionalDerivative, FractionalSettings
+from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
 from controller.tuning import TuningRule
 
 PREDICTORS = ("filtered", "plain")
@@ -47,11 +47,10 @@ class ModelParams:
 
 
 def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]:
-    """Exact ZOH discretisation of G_θ*·M* in x = [θm, θ̇m, θt, θ̇t].
+    """Exact ZOH discretisation of G_θ*·M* in x = [θm, θ̇m, θt, θ̇t], input u held over Ts.
 
-    Returns the 14 non-zero entries (a00 a01 a10 a11 b0 b1 a20 a21 a22 a23 a30 a31 a32 a33 b2 b3
-    minus the structurally zero ones): (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2,
-    a30, a31, a32, a33, b3).
+    Returns the entries of [Ad | Bd] that are not structurally zero, row by row:
+    (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3).
     """
     w2 = omega_rad_s * omega_rad_s
     m = np.zeros((5, 5))
@@ -145,8 +144,8 @@ class SmithPredictor:
         self.y_meas = self.y_hat = self.prediction_error = self.u = math.nan
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any]) -> SmithPredictor:
-        """Build from hil.toml [smith], [tuning], [fractional], timing.ts_s.
+    def from_config(cls, cfg: dict[str, Any], ts_s: float | None = None) -> SmithPredictor:
+        """Build from hil.toml [smith], [tuning], [fractional]; Ts [s] defaults to the rig tick.
 
         The history size is smith.max_delay_s if present, else estimator.tau_max_s.
         """
@@ -155,7 +154,7 @@ class SmithPredictor:
         alpha, kd, _ = TuningRule.from_config(cfg).gains(omega)
         max_delay = s.get("max_delay_s", cfg["estimator"]["tau_max_s"])
         return cls(
-            ts_s=float(cfg["timing"]["ts_s"]),
+            ts_s=resolve_ts(ts_s),
             predictor=str(s["predictor"]),
             filter_tf_s=float(s["filter_tf_s"]),
             omega_rad_s=omega,
@@ -189,6 +188,8 @@ class SmithPredictor:
             raise ValueError(f"smith: k_nm_per_rad = {p.k_nm_per_rad}: must be finite, non-zero")
         if not p.kd >= 0.0:
             raise ValueError(f"smith: kd = {p.kd}: must be >= 0")
+        if not 0.0 < p.alpha < 2.0:
+            raise ValueError(f"smith: alpha = {p.alpha}: must be in (0, 2)")
 
     def _set_model(self, p: ModelParams) -> None:
         """Install model, delay, gauge gain, Kd and F for p (states untouched)."""
@@ -213,8 +214,8 @@ class SmithPredictor:
         k: float | None = None,
     ) -> None:
         """Request new w* [rad/s], τ* [s], μ* [s], Kd, α (and k̂ [N·m/rad]); applied bumplessly
-        at the start of the next :meth:`step`. A change of α rebuilds D^α at rest (its memory,
-        ≈ 0 at rest, is lost)."""
+        at the start of the next :meth:`step`. A change of α rebuilds D^α at rest: its memory is
+        lost, a kick of the size of the D^α output just before (≈ 1e-3 rad at rest)."""
         kk = self.params.k_nm_per_rad if k is None else k
         p = ModelParams(float(omega), float(tau), float(mu), float(kk), float(kd), float(alpha))
         self._check(p)
@@ -292,10 +293,11 @@ class SmithPredictor:
         # the current y0 belongs to this sample's history slot for both ŷ evaluations
         self._y0h[self._i] = self._x2
         x_old = self._kd * self._y_hat_now(theta_m_rad, gauge_nm)
-        if p_new.alpha != self.params.alpha:
+        if p_new.alpha != self.params.alpha:  # new filter at rest; keeps this sample's increment
+            x_prev = self._dalpha.last_input
             self._dalpha = FractionalDerivative.from_settings(p_new.alpha, self.ts_s,
                                                               self.fractional)
-            self._dalpha.reset_to(x_old)
+            self._dalpha.reset_to(x_prev)
         self.params = p_new
         self._set_model(p_new)
         self._refilter_f()

@@ -21,12 +21,14 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from controller.fractional import FractionalDerivative, FractionalSettings
+from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
 
 RULES = ("scaled", "paper")
 
 
-def gains(phase_margin_deg: float, crossover_rad_s: float, omega_rad_s: float) -> tuple[float, float]:
+def gains(
+    phase_margin_deg: float, crossover_rad_s: float, omega_rad_s: float
+) -> tuple[float, float]:
     """Eq. 32: (α, Kd) for phase margin φm [deg], crossover ωc and link frequency w [rad/s]."""
     if not 0.0 < phase_margin_deg < 180.0:
         raise ValueError(f"tuning: phase_margin_deg = {phase_margin_deg}: must be in (0, 180)")
@@ -236,14 +238,17 @@ def design(
     )
 
 
-def design_from_config(cfg: dict[str, Any], omega_rad_s: float, with_motor: bool = False) -> Design:
-    """:func:`design` with hil.toml [tuning], [fractional], timing.ts_s (and smith.mu0_s)."""
+def design_from_config(
+    cfg: dict[str, Any], omega_rad_s: float, with_motor: bool = False, ts_s: float | None = None
+) -> Design:
+    """:func:`design` with hil.toml [tuning], [fractional] (and smith.mu0_s if with_motor);
+    Ts [s] defaults to the rig tick."""
     rule = TuningRule.from_config(cfg)
     return design(
         rule.phase_margin_deg,
         rule.crossover(omega_rad_s),
         omega_rad_s,
-        cfg["timing"]["ts_s"],
+        resolve_ts(ts_s),
         FractionalSettings.from_config(cfg),
         cfg["smith"]["mu0_s"] if with_motor else None,
     )

@@ -55,6 +55,10 @@ RULES: dict[str, tuple[type, Any]] = {
     "estimator.tau_max_s": (float, (0.01, 5.0)),
     "estimator.fit_every_ticks": (int, (1, 1000)),
     "estimator.cond_max": (float, POS),
+    "estimator.onset_threshold_lsb": (float, (0.5, 1000.0)),
+    "estimator.frequency_start": (str, ("onset", "start")),
+    "estimator.input_hold": (str, ("zoh", "foh")),
+    "estimator.oe_max_rel_residual": (float, (1e-4, 1.0)),
     "sentinel.omega.lambda1": (float, (1e-6, 1.0)),
     "sentinel.omega.lambda2": (float, (1e-6, 1.0)),
     "sentinel.omega.delta": (float, POS),
@@ -77,6 +81,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "smith.mu0_s": (float, (0.0, 1.0)),
     "smith.k0_nm_per_rad": (float, POS),
     "smith.adaptive": (bool, None),
+    "smith.max_delay_s": (float, (0.01, 10.0)),
 }
 
 
