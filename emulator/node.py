@@ -44,7 +44,7 @@ class EmulatorNode:
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
-        self.clock = RigClock(TS_S, cfg["timing"]["late_threshold_s"])
+        self.clock = RigClock(TS_S, cfg["timing"]["late_threshold_s"], cfg["timing"]["spin_s"])
         self.sent: Counter[str] = Counter()
         self.truth = TruthWriter(trace_path) if trace_path else None
         self.on_second = on_second

@@ -28,6 +28,8 @@ RULES: dict[str, tuple[type, Any]] = {
     "timing.watchdog_s": (float, (0.004, 10.0)),
     "timing.sensor_stale_s": (float, (0.002, 10.0)),
     "timing.late_threshold_s": (float, (1e-6, 0.002)),
+    "timing.spin_s": (float, (0.0, 0.002)),
+    "timing.realtime_priority": (int, (0, 99)),
     "plant.payload_kg": (float, POS),
     "plant.length_m": (float, POS),
     "plant.stiffness_nm_per_rad": (float, POS),

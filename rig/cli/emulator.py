@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         print(f"error: --duration = {args.duration}: must be > 0", file=sys.stderr)
         return 2
-    tuned = tune_for_realtime()
+    tuned = tune_for_realtime(cfg["timing"]["realtime_priority"])
     bus = open_bus(cfg["bus"])
     live = None if args.quiet else (lambda snap: print(format_emulator_line(snap), flush=True))
     node = EmulatorNode(cfg, bus, trace_path=args.trace, on_second=live)
