@@ -9,10 +9,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from rig.cli import bench, emulator
+from rig.cli import bench, design, emulator, identify
 from rig.errors import ConfigError
 
-SUBCOMMANDS = (emulator, bench)
+SUBCOMMANDS = (emulator, identify, design, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

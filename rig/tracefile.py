@@ -1,0 +1,78 @@
+"""Reading recorded traces for ``hil identify``: a CSV (t, theta_ref, theta_m, gauge) or a CAN log.
+
+A CAN log (any python-can format: candump .log, .asc, .blf, ...) is decoded with the DBC: one
+sample per ENCODER frame, the GAUGE frame of the same tick, and theta_ref the newest DRIVE_CMD set
+point heard before it. Frames that fail the E2E/range checks are skipped. Units: s, rad, rad, N·m.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import can
+import numpy as np
+
+from protocol.frames import FrameChecker
+
+CSV_COLUMNS = ("t", "theta_ref", "theta_m", "gauge")
+Trace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class TraceError(ValueError):
+    """A trace file that cannot be read, with the reason."""
+
+
+def load_trace(path: str | Path) -> Trace:
+    """(t, theta_ref, theta_m, gauge) arrays of ``path``."""
+    path = Path(path)
+    if not path.is_file():
+        raise TraceError(f"{path}: no such file")
+    if path.suffix.lower() == ".csv":
+        return _load_csv(path)
+    return _load_can_log(path)
+
+
+def _load_csv(path: Path) -> Trace:
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
+        if missing:
+            raise TraceError(f"{path}: missing column(s) {', '.join(missing)}; "
+                             f"expected {', '.join(CSV_COLUMNS)}")
+        try:
+            rows = [[float(r[c]) for c in CSV_COLUMNS] for r in reader]
+        except (TypeError, ValueError) as err:
+            raise TraceError(f"{path}: line {reader.line_num}: {err}") from None
+    if len(rows) < 10:
+        raise TraceError(f"{path}: {len(rows)} samples; need at least 10")
+    data = np.array(rows)
+    return data[:, 0], data[:, 1], data[:, 2], data[:, 3]
+
+
+def _load_can_log(path: Path) -> Trace:
+    checker = FrameChecker()
+    theta_ref = 0.0
+    gauge_by_tick: dict[int, float] = {}
+    encoder: list[tuple[float, int, float, float]] = []
+    try:
+        frames = list(can.LogReader(str(path)))
+    except (ValueError, OSError) as err:
+        raise TraceError(f"{path}: not a readable CAN log ({err})") from None
+    for frame in frames:
+        checked = checker.check(frame)
+        if not checked.accepted:
+            continue
+        sig = checked.signals
+        if checked.name == "DRIVE_CMD":
+            theta_ref = sig["ThetaMRef"]
+        elif checked.name == "GAUGE":
+            gauge_by_tick[int(sig["Tick"])] = sig["GaugeTorque"]
+        elif checked.name == "ENCODER":
+            encoder.append((frame.timestamp, int(sig["Tick"]), sig["ThetaM"], theta_ref))
+    rows = [(t, ref, th, gauge_by_tick[tick]) for t, tick, th, ref in encoder
+            if tick in gauge_by_tick]
+    if len(rows) < 10:
+        raise TraceError(f"{path}: {len(rows)} ENCODER/GAUGE samples decoded; need at least 10")
+    data = np.array(rows)
+    return data[:, 0] - data[0, 0], data[:, 1], data[:, 2], data[:, 3]

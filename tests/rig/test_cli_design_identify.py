@@ -1,0 +1,99 @@
+"""``hil design`` and ``hil identify`` as a user runs them (subprocess, JSON output)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+TRUTHS = json.loads((DATA / "truths.json").read_text()) if DATA.exists() else {}
+
+
+def hil(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rig.cli.main", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_design_paper_point():
+    out = hil("design", "--json", "--phase-margin", "80", "--crossover", "12.26",
+              "--omega", "11.54")
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert set(d) == {"alpha", "kd", "phase_margin_deg", "crossover_rad_s", "damping"}
+    assert d["alpha"] == pytest.approx(0.889, abs=0.001)
+    assert d["kd"] == pytest.approx(0.0139, abs=0.0002)
+    assert d["phase_margin_deg"] == pytest.approx(80.0, abs=1.0)
+    assert d["crossover_rad_s"] == pytest.approx(12.26, abs=0.01)
+    assert d["damping"] == pytest.approx(0.06, abs=0.01)
+
+
+def test_design_default_rule_is_well_damped(tmp_path):
+    png = tmp_path / "nyquist.png"
+    out = hil("design", "--json", "--omega", "11.54", "--nyquist", str(png))
+    d = json.loads(out.stdout)
+    assert d["crossover_rad_s"] == pytest.approx(1.7 * 11.54, rel=0.01)
+    assert d["damping"] >= 0.5
+    assert png.stat().st_size > 10_000
+
+
+def test_design_rejects_crossover_below_omega():
+    out = hil("design", "--crossover", "11", "--omega", "11.54")
+    assert out.returncode == 2
+    assert "crossover_rad_s = 11.0 must exceed omega_rad_s = 11.54" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+@pytest.mark.skipif(not TRUTHS, reason="shared/data not present")
+@pytest.mark.parametrize("trace", ["nominal-noisefree", "nominal-noise1pct"])
+def test_identify_reference_traces(trace):
+    truth = TRUTHS[trace]
+    out = hil("identify", str(DATA / f"{trace}.csv"), "--json", "--input-hold", "foh")
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert set(got) == {"omega", "k", "tau", "mu"}
+    assert got["omega"]["value"] == pytest.approx(truth["omega"], rel=0.002)
+    assert got["k"]["value"] == pytest.approx(truth["k"], rel=0.005)
+    assert got["tau"]["value"] == pytest.approx(truth["tau"], rel=0.01)
+    assert got["mu"]["value"] == pytest.approx(truth["mu"], rel=0.05)
+    for lock in got.values():
+        assert truth["onset_s"] < lock["converged_at"] < truth["onset_s"] + 0.7
+
+
+def test_identify_bad_file_gives_one_line(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,theta_m\n0,0\n")
+    out = hil("identify", str(bad))
+    assert out.returncode == 2
+    assert out.stderr.strip() == f"error: {bad}: missing column(s) theta_ref, gauge; " \
+                                 "expected t, theta_ref, theta_m, gauge"
+    out = hil("identify", str(tmp_path / "none.csv"))
+    assert out.returncode == 2 and "no such file" in out.stderr
+
+
+@pytest.mark.skipif(not TRUTHS, reason="shared/data not present")
+def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path):
+    import can
+
+    from protocol.frames import FrameEncoder
+    from rig.tracefile import load_trace
+
+    t, ref, theta, gauge = load_trace(DATA / "nominal-noisefree.csv")
+    log = tmp_path / "bus.log"
+    enc = FrameEncoder()
+    with can.Logger(str(log)) as writer:
+        for k in range(len(t)):
+            for frame in (enc.encode("DRIVE_CMD", ThetaMRef=ref[k], Enable=1, SyncTick=k),
+                          enc.encode("ENCODER", ThetaM=theta[k], Tick=k),
+                          enc.encode("GAUGE", GaugeTorque=gauge[k], Tick=k)):
+                frame.timestamp = 1000.0 + t[k]
+                writer.on_message_received(frame)
+    out = hil("identify", str(log), "--json", "--input-hold", "foh")
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    truth = TRUTHS["nominal-noisefree"]
+    assert got["omega"]["value"] == pytest.approx(truth["omega"], rel=0.002)
+    assert got["tau"]["value"] == pytest.approx(truth["tau"], rel=0.01)
