@@ -40,3 +40,22 @@ def print_emulator_summary(snap: dict[str, Any]) -> None:
     table.add_row("late ticks", f"{late['late_ticks']} of {late['ticks']}")
     table.add_row("drive", f"{_STATES[snap['drive_state']]} / {_FAULTS[snap['fault_code']]}")
     Console().print(table)
+
+
+def print_run_summary(body: dict[str, Any], folder: Any) -> None:
+    """Expectations and key figures of a run, and where its folder is."""
+    table = Table(title=f"{body['scenario']} ({body.get('mode', '')}): "
+                        f"{'PASSED' if body['passed'] else 'FAILED'}")
+    for col in ("metric", "op", "bound", "value", "ok"):
+        table.add_column(col, justify="right")
+    for x in body["expectations"]:
+        value = "—" if x["value"] is None else f"{x['value']:.4g}"
+        table.add_row(x["metric"], x["op"], f"{x['bound']:g}", value, "✔" if x["ok"] else "✘")
+    console = Console()
+    console.print(table)
+    timing = body.get("timing", {})
+    if "realtime_factor" in timing:
+        console.print(f"real-time factor {timing['realtime_factor']:.0f}×, controller step "
+                      f"p50 {timing['controller_step_p50_us']:.1f} µs, "
+                      f"p99 {timing['controller_step_p99_us']:.1f} µs")
+    console.print(f"run folder: {folder}  (report: {folder}/report.html)")

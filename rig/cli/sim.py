@@ -1,0 +1,40 @@
+"""``hil sim SCENARIO``: software-in-the-loop run in one process, writing a run folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from rig import config, scenario
+from rig.cli.summary import print_run_summary
+
+
+def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser("sim", parents=[common], help="software-in-the-loop run")
+    p.add_argument("scenario", nargs="?", default="paper-nominal",
+                   help="scenario name (scenarios/NAME.toml) or file (default paper-nominal)")
+    p.add_argument("--runs", default="runs", metavar="DIR", help="where run folders go")
+    p.add_argument("--no-compare", action="store_true", help="skip the [compare] run")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = config.load(args.config, args.overrides)
+    scen = scenario.load(args.scenario)
+
+    def progress(stage: str, fraction: float) -> None:
+        print(f"\r{scen.name} {stage}: {fraction * 100:5.1f} %", end="", file=sys.stderr,
+              flush=True)
+
+    from rig import simrun
+
+    try:
+        body, folder = simrun.run(scen, cfg, Path(args.runs), progress, not args.no_compare)
+    except ValueError as err:
+        print(f"\nerror: {err}", file=sys.stderr)
+        return 2
+    print("", file=sys.stderr)
+    print_run_summary(body, folder)
+    return 0 if body["passed"] else 1

@@ -1,0 +1,164 @@
+"""Run metrics (DESIGN §5 metrics.json) from a per-tick trace, and the named figures that scenario
+expectations bound. Times in s from the scenario start unless a name says otherwise; angles rad.
+
+Moves are measured on the TRUE tip angle theta_t: overshoot beyond the target in % of the move,
+±5 % settling time from the move start (the operator's command, so it includes the delay), and the
+tip error 10 s after the move (or at the end of its rest when that is shorter).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from protocol.timing import TS_S
+from rig.scenario import Scenario
+
+STEADY_AFTER_S = 10.0
+ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
+METRICS = {
+    "omega.lock_after_onset_s": "first omega lock, s after the motor onset of its move",
+    "omega.lock_error_pct": "|error| of the first omega lock [%]",
+    "tau.lock_after_onset_s": "first tau lock, s after the motor onset of its move",
+    "tau.lock_error_pct": "|error| of the first tau lock [%] (round trip)",
+    "moves.overshoot_pct_max": "largest overshoot of the moves after the first lock [%]",
+    "moves.settling_excess_s_max": "largest (settling time - true delay) after the first lock",
+    "moves.steady_state_error_rad_max": "largest |tip error| 10 s after a move",
+    "moves.final_ripple_rad_max": "largest tip peak-to-peak over the last 2 s of a rest",
+    "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
+    "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
+    "events.relock_tau_error_pct_max": "largest |tau error| at relock [%]",
+    "sim.realtime_factor": "simulated time / wall time",
+    "bus.lost_frames": "frames lost on the bus (HIL only)",
+    "timing.late_ticks": "late rig ticks (HIL only)",
+}
+
+
+def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float]]:
+    """(first tick, end tick, start value, target) of each move; a move lasts until the next."""
+    out, value = [], 0.0
+    starts = [round(m.at_s / TS_S) for m in scenario.moves] + [n]
+    for i, move in enumerate(scenario.moves):
+        out.append((starts[i], min(starts[i + 1], n), value, move.to_rad))
+        value = move.to_rad
+    return out
+
+
+def motion_onset(theta_m: np.ndarray, first: int, end: int, threshold_rad: float) -> int | None:
+    moved = np.nonzero(np.abs(theta_m[first:end] - theta_m[first]) > threshold_rad)[0]
+    return None if moved.size == 0 else first + int(moved[0])
+
+
+def move_metrics(trace: dict[str, np.ndarray], first: int, end: int, start: float,
+                 target: float) -> dict[str, float]:
+    step = target - start
+    tip = trace["theta_t_rad"][first:end]
+    t = trace["t_s"][first:end] - trace["t_s"][first]
+    sign = math.copysign(1.0, step) if step else 1.0
+    overshoot = max(0.0, float(np.max(sign * (tip - target)))) / abs(step) * 100 if step else 0.0
+    outside = np.nonzero(np.abs(tip - target) > 0.05 * abs(step))[0]
+    settled = outside.size == 0 or outside[-1] < len(tip) - 1
+    settling = float(t[outside[-1] + 1]) if outside.size and settled else (
+        0.0 if settled else math.inf)
+    at = min(len(tip) - 1, round(STEADY_AFTER_S / TS_S))
+    ripple_from = max(0, len(tip) - round(2.0 / TS_S))
+    return {"start_s": float(trace["t_s"][first]), "target_rad": target,
+            "overshoot_pct": overshoot, "settling_5pct_s": settling,
+            "steady_state_error_rad": float(tip[at] - target),
+            "steady_state_at_s": float(t[at]),
+            "final_ripple_rad": float(np.ptp(tip[ripple_from:])),
+            "tau_truth_s": float(trace["tau_truth"][first])}
+
+
+def lock_list(trace: dict[str, np.ndarray], locks: list[dict[str, Any]]) -> dict[str, list]:
+    """Locks per estimate, each {at_s, value, truth, error_pct} (truth at the lock tick)."""
+    out: dict[str, list] = {name: [] for name in ESTIMATES}
+    for lock in locks:
+        tick = int(lock["tick"])
+        for name, value in lock.items():
+            if name in ESTIMATES:
+                truth = float(trace[ESTIMATES[name]][tick])
+                out[name].append({"at_s": tick * TS_S, "value": float(value), "truth": truth,
+                                  "error_pct": (float(value) / truth - 1) * 100})
+    return out
+
+
+def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: list[dict],
+            scenario: Scenario, onset_threshold_rad: float) -> dict[str, Any]:
+    """The metrics.json body (without timing and bus, which the caller adds)."""
+    n = len(trace["t_s"])
+    windows = move_windows(scenario, n)
+    moves, onsets = [], []
+    for first, end, start, target in windows:
+        moves.append(move_metrics(trace, first, end, start, target))
+        onset = motion_onset(trace["theta_m_rad"], first, end, onset_threshold_rad)
+        onsets.append(None if onset is None else onset * TS_S)
+        moves[-1]["motor_onset_s"] = onsets[-1]
+    estimates = lock_list(trace, locks)
+    return {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
+            "estimates": estimates, "events": _events(events, estimates, moves)}
+
+
+def _events(events: list[dict], estimates: dict[str, list], moves: list[dict]) -> list[dict]:
+    out = []
+    for ev in events:
+        later = [m for m in moves if m["start_s"] >= ev["at_s"]]
+        onset = later[0]["motor_onset_s"] if later and later[0]["motor_onset_s"] else None
+        relock = {name: next((lk for lk in estimates[name] if lk["at_s"] > ev["at_s"]), None)
+                  for name in ("omega", "tau")}
+        relocked = None if None in relock.values() else max(lk["at_s"] for lk in relock.values())
+        out.append({**ev, "detected_s": onset, "relocked_s": relocked,
+                    "relock_after_onset_s": None if relocked is None or onset is None
+                    else relocked - onset,
+                    "omega_error_pct": relock["omega"]["error_pct"] if relock["omega"] else None,
+                    "tau_error_pct": relock["tau"]["error_pct"] if relock["tau"] else None})
+    return out
+
+
+def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
+    """The named figures of METRICS that this run provides."""
+    moves, est, events = metrics["moves"], metrics["estimates"], metrics["events"]
+    out: dict[str, float | None] = {}
+    for name in ("omega", "tau"):
+        lock = est[name][0] if est[name] else None
+        move = _move_of(moves, lock["at_s"]) if lock else None
+        onset = move["motor_onset_s"] if move else None
+        out[f"{name}.lock_after_onset_s"] = None if lock is None or onset is None else (
+            lock["at_s"] - onset)
+        out[f"{name}.lock_error_pct"] = None if lock is None else abs(lock["error_pct"])
+    first_lock = max((est[n][0]["at_s"] for n in ("omega", "tau") if est[n]), default=None)
+    after = [m for m in moves if first_lock is not None and m["start_s"] > first_lock]
+    out["moves.overshoot_pct_max"] = _max(m["overshoot_pct"] for m in after)
+    out["moves.settling_excess_s_max"] = _max(m["settling_5pct_s"] - m["tau_truth_s"]
+                                              for m in after)
+    out["moves.steady_state_error_rad_max"] = _max(abs(m["steady_state_error_rad"])
+                                                   for m in moves)
+    out["moves.final_ripple_rad_max"] = _max(m["final_ripple_rad"] for m in moves)
+    relevant = [e for e in events if e["kind"] in ("payload", "delay")]
+    out["events.relock_after_onset_s_max"] = _max(e["relock_after_onset_s"] for e in relevant)
+    out["events.relock_omega_error_pct_max"] = _max(abs(e["omega_error_pct"]) for e in relevant
+                                                    if e["omega_error_pct"] is not None)
+    out["events.relock_tau_error_pct_max"] = _max(abs(e["tau_error_pct"]) for e in relevant
+                                                  if e["tau_error_pct"] is not None)
+    return out
+
+
+def _move_of(moves: list[dict], at_s: float) -> dict | None:
+    started = [m for m in moves if m["start_s"] <= at_s]
+    return started[-1] if started else None
+
+
+def _max(values) -> float | None:
+    """Largest value; None when there is none, inf when one is missing (never happened)."""
+    vals = list(values)
+    if not vals:
+        return None
+    return math.inf if any(v is None for v in vals) else float(max(vals))
+
+
+def check(expectations, figures: dict[str, float | None], mode: str) -> list[dict[str, Any]]:
+    """Each expectation of ``mode`` (sil or hil) with the run's value and whether it holds."""
+    return [{"metric": e.metric, "op": e.op, "bound": e.bound, "value": figures.get(e.metric),
+             "ok": e.holds(figures.get(e.metric))} for e in expectations if e.applies(mode)]

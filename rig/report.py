@@ -1,0 +1,157 @@
+"""Run reports: PNG plots like the paper's figures and a one-page report.html (DESIGN §5).
+
+Figures: tip response; estimates against truth (Fig. 5); sentinels (Fig. 6); adaptation around each
+event (Figs. 9-10), each with the comparison run (e.g. adaptation off) beside it when there is one.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+Trace = dict[str, np.ndarray]
+
+
+def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    t = trace["t_s"]
+    ax.plot(t, trace["reference_rad"], "k--", lw=1, label="reference r")
+    ax.plot(t, trace["theta_m_rad"], color="0.6", lw=0.8, label="motor θm")
+    ax.plot(t, trace["tip_estimate_rad"], color="tab:orange", lw=0.8, label="tip estimate")
+    ax.plot(t, trace["theta_t_rad"], color="tab:blue", lw=1.3, label="tip θt (truth)")
+    if other is not None:
+        ax.plot(other["t_s"], other["theta_t_rad"], color="tab:red", lw=1, alpha=0.8,
+                label=f"tip θt, {other_label}")
+    ax.set(xlabel="t [s]", ylabel="angle [rad]", title="Tip response")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_estimates(path: Path, trace: Trace) -> Path:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    t = trace["t_s"]
+    a1.plot(t, trace["omega_truth"], "k--", lw=1, label="ω truth")
+    a1.plot(t, trace["omega_hat"], color="tab:blue", label="ω̂ in use")
+    a1.set(ylabel="ω [rad/s]", title="Estimates against truth (cf. Fig. 5)")
+    a2.plot(t, trace["tau_truth"], "k--", lw=1, label="τ truth (round trip)")
+    a2.plot(t, trace["tau_hat"], color="tab:green", label="τ̂ in use")
+    a2.set(xlabel="t [s]", ylabel="τ [s]")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_sentinels(path: Path, trace: Trace, deltas: tuple[float, float]) -> Path:
+    fig, ax = plt.subplots(figsize=(10, 4))
+    t = trace["t_s"]
+    ax.semilogy(t, trace["omega_ratio"], color="tab:blue", lw=0.8, label="ω sentinel S/|Z|")
+    ax.semilogy(t, trace["tau_ratio"], color="tab:green", lw=0.8, label="τ sentinel S/|Z|")
+    ax.axhline(deltas[0], color="tab:blue", ls=":", label=f"δω = {deltas[0]:g}")
+    ax.axhline(deltas[1], color="tab:green", ls="--", lw=0.8, label=f"δτ = {deltas[1]:g}")
+    ax.set(xlabel="t [s]", ylabel="S/|Z|", title="Sentinels (cf. Fig. 6)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize=8)
+    return _save(fig, path)
+
+
+def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: str,
+                    events: list[dict[str, Any]]) -> Path | None:
+    if not events:
+        return None
+    fig, axes = plt.subplots(2, len(events), figsize=(6 * len(events), 6), squeeze=False)
+    t = trace["t_s"]
+    for i, ev in enumerate(events):
+        window = (t >= ev["at_s"] - 1) & (t <= ev["at_s"] + 12)
+        top, bottom = axes[0][i], axes[1][i]
+        top.plot(t[window], trace["reference_rad"][window], "k--", lw=1, label="r")
+        top.plot(t[window], trace["theta_t_rad"][window], color="tab:blue", label="θt adaptive")
+        if other is not None:
+            top.plot(t[window], other["theta_t_rad"][window], color="tab:red", lw=1,
+                     label=f"θt {other_label}")
+        top.axvline(ev["at_s"], color="0.5", ls=":")
+        top.set(title=f"{ev['kind']} → {ev['value']:g} at {ev['at_s']:.1f} s",
+                ylabel="tip [rad]")
+        key, truth = ("omega_hat", "omega_truth") if ev["kind"] == "payload" else (
+            "tau_hat", "tau_truth")
+        bottom.plot(t[window], trace[truth][window], "k--", lw=1, label="truth")
+        bottom.plot(t[window], trace[key][window], color="tab:green", label=f"{key} in use")
+        bottom.set(xlabel="t [s]", ylabel=key)
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.suptitle("Adaptation around each event (cf. Figs. 9-10)")
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
+    """report.html: verdict, expectations, moves, locks, events, timing, embedded figures."""
+    m = metrics
+    verdict = "PASSED" if m.get("passed") else "FAILED"
+    if m.get("cut_short"):
+        verdict += " — RUN CUT SHORT, figures cover what was recorded"
+    parts = [f"<h1>{_e(m['scenario'])} ({_e(m.get('mode', ''))}): {verdict}</h1>",
+             f"<p>{_e(m.get('description', ''))}</p>",
+             _table("Expectations", ["metric", "op", "bound", "value", "ok"],
+                    [[x["metric"], x["op"], x["bound"], x["value"], "✔" if x["ok"] else "✘"]
+                     for x in m.get("expectations", [])]),
+             _table("Moves (true tip angle)", ["start [s]", "target [rad]", "motor onset [s]",
+                                               "overshoot [%]", "settling 5 % [s]",
+                                               "error at 10 s [rad]"],
+                    [[x["start_s"], x["target_rad"], x["motor_onset_s"], x["overshoot_pct"],
+                      x["settling_5pct_s"], x["steady_state_error_rad"]] for x in m["moves"]]),
+             _table("Locks", ["estimate", "at [s]", "value", "truth", "error [%]"],
+                    [[name, x["at_s"], x["value"], x["truth"], x["error_pct"]]
+                     for name, locks in m["estimates"].items() for x in locks]),
+             _table("Events", ["at [s]", "kind", "value", "next onset [s]", "relocked [s]"],
+                    [[x["at_s"], x["kind"], x["value"], x["detected_s"], x["relocked_s"]]
+                     for x in m["events"]]),
+             _table("Timing", ["figure", "value"], [[k, v] for k, v in m["timing"].items()])]
+    if m.get("bus"):
+        parts.append(_table("Bus", ["figure", "value"], [[k, v] for k, v in m["bus"].items()]))
+    if m.get("comparison"):
+        c = m["comparison"]
+        parts.append(_table(f"Comparison run: {_e(c['label'])}", ["figure", "this run",
+                                                                   "comparison"],
+                            [[k, m["summary"].get(k), v] for k, v in c["summary"].items()]))
+    parts += [f'<h2>{_e(p.stem)}</h2><img src="{_e(p.name)}" style="max-width:100%">'
+              for p in images]
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}"
+             "table{border-collapse:collapse;margin:8px 0}"
+             "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}")
+    path.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(m['scenario'])}"
+                    f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>")
+    return path
+
+
+def _e(text: Any) -> str:
+    return html.escape(str(text))
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return _e(v)
+
+
+def _table(title: str, head: list[str], rows: list[list[Any]]) -> str:
+    th = "".join(f"<th>{_e(h)}</th>" for h in head)
+    body = "".join("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<h2>{_e(title)}</h2><table><tr>{th}</tr>{body}</table>"

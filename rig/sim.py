@@ -1,0 +1,152 @@
+"""Software-in-the-loop run (``hil sim``, DESIGN §1): the emulator's plant and sensors, the link's
+delay line and the controller core in one process, deterministic for a seed.
+
+Timing mirrors the bus: the sensors of tick k reach the controller after the return delay, its
+set point of tick k leaves at once and reaches the drive after the forward delay plus one tick of
+transport (on the bus the drive applies a DRIVE_CMD at the tick after it arrives). The true round
+trip the controller sees is therefore (d_forward + d_return + 1)·Ts.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from controller.core import ControllerCore
+
+from emulator.drive import FAULT, Drive
+from emulator.plant import FlexibleLinkPlant, PlantParams
+from emulator.sensors import Encoder, GaugeAmplifier
+from protocol.timing import TS_S
+from rig.delayline import DelayLine
+from rig.scenario import Event, Scenario
+
+COLUMNS = (
+    "t_s", "reference_rad", "theta_m_ref_sent_rad", "theta_m_ref_applied_rad", "theta_m_rad",
+    "encoder_rad", "gauge_meas_nm", "gauge_true_nm", "theta_t_rad", "tip_estimate_rad",
+    "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio", "omega_locked",
+    "tau_locked", "identifying", "omega_truth", "k_truth", "tau_truth", "mu_truth", "payload_kg",
+    "drive_state",
+)
+TELEMETRY = ("tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio",
+             "tau_ratio", "omega_locked", "tau_locked", "identifying")
+SIL_EVENTS = ("payload", "delay", "gauge_offset", "gauge_drift", "link_cut")
+
+
+@dataclass
+class SimResult:
+    """Per-tick trace (COLUMNS), lock events, event log and cost figures of one run."""
+
+    scenario: str
+    trace: dict[str, np.ndarray]
+    locks: list[dict[str, Any]]
+    events: list[dict[str, Any]]
+    step_us: np.ndarray
+    wall_s: float
+    cfg: dict[str, Any] = field(repr=False, default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.trace["t_s"][-1] / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+class _Rig:
+    """Plant, sensors and drive of the emulator, advanced one tick at a time."""
+
+    def __init__(self, cfg: dict[str, Any]) -> None:
+        self.params = PlantParams.from_config(cfg)
+        self.plant = FlexibleLinkPlant(self.params, TS_S)
+        self.plant.reset()
+        self.encoder = Encoder.from_config(cfg)
+        self.gauge = GaugeAmplifier.from_config(cfg)
+        self.drive = Drive(watchdog_s=cfg["timing"]["watchdog_s"])
+
+    def sense(self) -> tuple[float, float]:
+        return self.encoder.read(self.plant.theta_m), self.gauge.read(self.plant.gauge_torque)[0]
+
+    def advance(self, now_s: float, command: float | None) -> float:
+        theta_m = self.plant.theta_m
+        if command is not None:
+            reset = self.drive.state == FAULT
+            self.drive.command(now_s, command, enable=not reset, fault_reset=reset,
+                               theta_m_rad=theta_m)
+        set_point = self.drive.tick(now_s, theta_m)
+        self.plant.step(set_point)
+        self.gauge.advance(TS_S)
+        return set_point
+
+
+def simulate(cfg: dict[str, Any], scenario: Scenario,
+             progress: Callable[[float], None] | None = None) -> SimResult:
+    """Run ``scenario`` with configuration ``cfg`` (scenario overrides already applied)."""
+    unsupported = [e.kind for e in scenario.events if e.kind not in SIL_EVENTS]
+    if unsupported:
+        raise ValueError(f"scenario {scenario.name}: events {unsupported} need the bus (hil run)")
+    rig = _Rig(cfg)
+    core = ControllerCore.from_config(cfg)
+    link = cfg["link"]
+    d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)
+    forward: DelayLine[float] = DelayLine(d_fwd + 1)
+    back: DelayLine[tuple[float, float]] = DelayLine(d_ret)
+    n = round(scenario.duration_s / TS_S)
+    rows = np.full((n, len(COLUMNS)), np.nan)
+    step_ns = np.zeros(n, dtype=np.int64)
+    pending = sorted(scenario.events, key=lambda e: e.at_s)
+    log: list[dict[str, Any]] = []
+    sensors = (0.0, 0.0)
+    u = 0.0
+    start = time.perf_counter()
+    for k in range(n):
+        now = k * TS_S
+        while pending and pending[0].at_s <= now + 1e-12:
+            log.append(_apply(pending.pop(0), k, rig, forward, back))
+        back.push(k, rig.sense())
+        arrived = back.pop_due(k)
+        r = scenario.reference(now)
+        t0 = time.perf_counter_ns()
+        if arrived:
+            sensors = arrived[-1]
+            u = core.step(r, *sensors)
+        else:
+            u = core.hold()
+        step_ns[k] = time.perf_counter_ns() - t0
+        forward.push(k, u)
+        due = forward.pop_due(k)
+        applied = rig.advance(now, due[-1] if due else None)
+        _record(rows[k], now, r, u, applied, rig, sensors, core.telemetry(), forward.delay,
+                back.delay)
+        if progress and k % 5000 == 0:
+            progress(k / n)
+    wall = time.perf_counter() - start
+    trace = {name: rows[:, i] for i, name in enumerate(COLUMNS)}
+    return SimResult(scenario.name, trace, list(core.lock_events), log, step_ns / 1e3, wall, cfg)
+
+
+def _apply(event: Event, k: int, rig: _Rig, forward: DelayLine, back: DelayLine) -> dict:
+    if event.kind == "payload":
+        rig.plant.set_payload(event.value)
+    elif event.kind == "delay":
+        forward.delay = round(event.value / TS_S) + 1
+    elif event.kind == "gauge_offset":
+        rig.gauge.offset_nm = event.value
+    elif event.kind == "gauge_drift":
+        rig.gauge.drift_nm_per_s = event.value
+    elif event.kind == "link_cut":
+        forward.cut(k, round(event.value / TS_S))
+        back.cut(k, round(event.value / TS_S))
+    return {"at_s": k * TS_S, "kind": event.kind, "value": event.value}
+
+
+def _record(row: np.ndarray, now: float, r: float, u: float, applied: float, rig: _Rig,
+            sensors: tuple[float, float], tel: dict[str, Any], d_fwd: int, d_ret: int) -> None:
+    """One COLUMNS row; the true round trip is the two delay lines (forward includes transport)."""
+    p = rig.plant
+    params = p.params
+    row[0:10] = (now, r, u, applied, p.theta_m, sensors[0], sensors[1], p.gauge_torque,
+                 p.theta_t, tel["tip_estimate_rad"])
+    row[10:19] = [float(tel[name]) for name in TELEMETRY[1:]]
+    row[19:25] = (params.omega, params.stiffness_nm_per_rad, (d_fwd + d_ret) * TS_S,
+                  params.mu_s, params.payload_kg, rig.drive.state)
