@@ -9,8 +9,10 @@ checks frames (E2E, length, range, id); rejected frames are dropped and counted.
 
 from __future__ import annotations
 
+import queue
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +29,20 @@ from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, tic
 
 OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
 RUNNING = 1
+PLANT_FAULTS = ("payload", "gauge_offset", "gauge_drift", "gauge_noise", "corrupt")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A plant or sensor fault for the emulator: kind in PLANT_FAULTS, value, optional frame id.
+
+    payload [kg], gauge_offset [N·m], gauge_drift [N·m/s], gauge_noise [N·m std],
+    corrupt: the next ``value`` frames of ``frame_id`` go out with a bad CRC.
+    """
+
+    kind: str
+    value: float
+    frame_id: int | None = None
 
 
 class EmulatorNode:
@@ -52,6 +68,16 @@ class EmulatorNode:
         self._pending: dict[str, float] | None = None
         self._next_frames: list[tuple[str, can.Message]] = []
         self._stop = False
+        self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
+        self._corrupt: Counter[int] = Counter()
+        self.on_fault: Callable[[Fault, float], None] | None = None
+
+    def inject(self, fault: Fault) -> None:
+        """Queue ``fault`` (thread-safe); it takes effect at the next tick, then ``on_fault``
+        is called with the rig time [s] at which it did."""
+        if fault.kind not in PLANT_FAULTS:
+            raise ValueError(f"fault kind {fault.kind!r}: must be one of {', '.join(PLANT_FAULTS)}")
+        self._faults.put(fault)
 
     def stop(self) -> None:
         """Ask the loop to end after the present tick (safe from a signal handler)."""
@@ -114,13 +140,30 @@ class EmulatorNode:
 
     def _send_prepared(self) -> None:
         for i, (name, frame) in enumerate(self._next_frames):
-            self.bus.send(frame)
+            self.bus.send(self._maybe_corrupt(frame))
             self.sent[name] += 1
             if i == 0:
                 self.clock.mark()
 
+    def _apply_faults(self, now: float) -> None:
+        while not self._faults.empty():
+            fault = self._faults.get()
+            if fault.kind == "payload":
+                self.plant.set_payload(fault.value)
+            elif fault.kind == "gauge_offset":
+                self.gauge.offset_nm = fault.value
+            elif fault.kind == "gauge_drift":
+                self.gauge.drift_nm_per_s = fault.value
+            elif fault.kind == "gauge_noise":
+                self.gauge.noise_std_nm = fault.value
+            elif fault.kind == "corrupt" and fault.frame_id is not None:
+                self._corrupt[fault.frame_id] += int(fault.value)
+            if self.on_fault:
+                self.on_fault(fault, now)
+
     def _step(self, tick: int) -> None:
         now = tick * TS_S
+        self._apply_faults(now)
         theta_m = self.plant.theta_m
         if self._pending is not None:
             cmd, self._pending = self._pending, None
@@ -144,8 +187,14 @@ class EmulatorNode:
                 "RxDropped": self.checker.dropped % 65536, "SyncTick": tick & 0xFF}
 
     def _send(self, name: str, **signals: float) -> None:
-        self.bus.send(self.frames.encode(name, **signals))
+        self.bus.send(self._maybe_corrupt(self.frames.encode(name, **signals)))
         self.sent[name] += 1
+
+    def _maybe_corrupt(self, frame: can.Message) -> can.Message:
+        if self._corrupt and self._corrupt[frame.arbitration_id] > 0:
+            self._corrupt[frame.arbitration_id] -= 1
+            frame.data[0] ^= 0xFF
+        return frame
 
     # -- between ticks ----------------------------------------------------------------------------
 
