@@ -2,14 +2,20 @@
 
 Everything is at the link side of the gearbox (n = gear_ratio): the motor-shaft data of Table I are
 reflected as J_L = n²J, nu_L = n²nu, Gamma_c,L = n·Gamma_c, K_L = n·K. States (rad, rad/s):
-x = [theta_m, omega_m, theta_t, omega_t, xi] with xi = ∫(theta_m* − theta_m) dt the PID integrator.
+x = [theta_m, omega_m, theta_t, omega_t, xi, f1, f2]: xi = ∫(r_f − theta_m) dt is the PID
+integrator, (f1, f2) the states of the set-point prefilter.
 
     J_L·omega_m' = K_L·u − nu_L·omega_m − Gamma_c,L·sgn(omega_m) − Gamma
     m·l²·omega_t' = Gamma,   Gamma = k(theta_m − theta_t) + c(omega_m − omega_t)   [N·m]
-    u = Kp(b·theta_m* − theta_m) + Ki·xi − Kv·omega_m                               [V]
+    u = Kp(b·r_f − theta_m) + Ki·xi − Kv·omega_m + u_ff                             [V]
+    r_f = ((1 + mu_f·s)/(1 + mu·s))² theta_m*                                        [rad]
+    u_ff = c_f·(Gamma_c,L/K_L)·tanh(f2/v_ff)   friction feed-forward on the prefiltered set-point
+                                               velocity f2 (smooth: gauge noise in theta_m* is
+                                               filtered out before it can flip the sign)
 
-The gains place the closed motor loop at J_L(s + 1/mu)²(s + p), so theta_m/theta_m* = 1/(1+mu·s)²
-exactly for the linear part (Gamma and friction act as disturbances that the loop rejects).
+The 2-DOF drive: the feedback gains place the motor loop at J_L(s + 1/mu_f)²(s + p), stiff against
+the link torque and friction (mu_f < mu), and the prefilter turns that into theta_m/theta_m* =
+1/(1 + mu·s)² = M(s) exactly for the linear part.
 
 Integration: exact discretisation (matrix exponential) over each 2 ms tick with the set point held
 (ZOH, as the drive applies the newest set point at each tick) and the Coulomb torque held. The
@@ -22,13 +28,14 @@ integrator frozen (anti-windup) for that tick.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 
-THETA_M, OMEGA_M, THETA_T, OMEGA_T, XI = range(5)
+THETA_M, OMEGA_M, THETA_T, OMEGA_T, XI, F1, F2 = range(7)
+N_STATES = 7
 
 
 @dataclass(frozen=True)
@@ -46,7 +53,10 @@ class PlantParams:
     gear_ratio: float
     voltage_limit_v: float
     mu_s: float
+    feedback_mu_s: float
     integral_pole_rad_s: float
+    friction_compensation: float
+    friction_velocity_rad_s: float
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any]) -> PlantParams:
@@ -78,22 +88,28 @@ class PlantParams:
 
 @dataclass(frozen=True)
 class DriveGains:
-    """2-DOF PID: Kp [V/rad], Ki [V/(rad·s)], Kv [V·s/rad], set-point weight b."""
+    """2-DOF PID: Kp [V/rad], Ki [V/(rad·s)], Kv [V·s/rad], set-point weight b; prefilter
+    r_f = c0·f1 + c1·f2 + d·r with f1 = r/(1 + mu·s)², f2 = f1'."""
 
     kp: float
     ki: float
     kv: float
     b: float
+    c0: float
+    c1: float
+    d: float
 
 
 def drive_gains(p: PlantParams) -> DriveGains:
-    """Gains giving the closed motor loop J_L(s+1/mu)²(s+p) and theta_m/theta_m* = 1/(1+mu·s)²."""
+    """Feedback loop J_L(s+1/mu_f)²(s+p) and prefilter ((1+mu_f s)/(1+mu s))²: theta_m/r = M."""
     j, nu, _, k_l = p.reflected
-    mu, pole = p.mu_s, p.integral_pole_rad_s
-    kv = (j * (2 / mu + pole) - nu) / k_l
-    kp = j * (1 / mu**2 + 2 * pole / mu) / k_l
-    ki = j * pole / (mu**2 * k_l)
-    return DriveGains(kp=kp, ki=ki, kv=kv, b=1 / (1 + 2 * pole * mu))
+    mu, mf, pole = p.mu_s, p.feedback_mu_s, p.integral_pole_rad_s
+    kv = (j * (2 / mf + pole) - nu) / k_l
+    kp = j * (1 / mf**2 + 2 * pole / mf) / k_l
+    ki = j * pole / (mf**2 * k_l)
+    d = (mf / mu) ** 2
+    return DriveGains(kp=kp, ki=ki, kv=kv, b=1 / (1 + 2 * pole * mf),
+                      c0=1 - d, c1=2 * mf - 2 * mu * d, d=d)
 
 
 class FlexibleLinkPlant:
@@ -101,7 +117,7 @@ class FlexibleLinkPlant:
 
     def __init__(self, params: PlantParams, ts_s: float) -> None:
         self.ts_s = ts_s
-        self.x = np.zeros(5)
+        self.x = np.zeros(N_STATES)
         self.saturated = False
         self.stuck = True
         self._configure(params)
@@ -114,15 +130,16 @@ class FlexibleLinkPlant:
 
     def set_payload(self, payload_kg: float) -> None:
         """Change the tip mass at run time (the state is kept)."""
-        self._configure(_replace(self.params, payload_kg=payload_kg))
+        self._configure(replace(self.params, payload_kg=payload_kg))
 
     def set_params(self, **changes: float) -> None:
         """Change any physical parameter at run time (the state is kept)."""
-        self._configure(_replace(self.params, **changes))
+        self._configure(replace(self.params, **changes))
 
     def reset(self, theta_m_rad: float = 0.0) -> None:
-        """Put the arm at rest, undeflected, at ``theta_m_rad``."""
-        self.x = np.array([theta_m_rad, 0.0, theta_m_rad, 0.0, 0.0])
+        """Put the arm at rest, undeflected, at ``theta_m_rad`` (the prefilter settled there)."""
+        self.x = np.zeros(N_STATES)
+        self.x[[THETA_M, THETA_T, F1]] = theta_m_rad
         self.stuck = True
 
     @property
@@ -145,7 +162,16 @@ class FlexibleLinkPlant:
     def voltage(self, theta_m_ref: float) -> float:
         """Unsaturated drive voltage for set point ``theta_m_ref`` in the present state [V]."""
         g, x = self.gains, self.x
-        return g.kp * (g.b * theta_m_ref - x[THETA_M]) + g.ki * x[XI] - g.kv * x[OMEGA_M]
+        r_f = g.c0 * x[F1] + g.c1 * x[F2] + g.d * theta_m_ref
+        pid = g.kp * (g.b * r_f - x[THETA_M]) + g.ki * x[XI] - g.kv * x[OMEGA_M]
+        return pid + self.feedforward()
+
+    def feedforward(self) -> float:
+        """Friction feed-forward voltage u_ff [V], held over the tick."""
+        p = self.params
+        _, _, coulomb, k_l = p.reflected
+        return p.friction_compensation * coulomb / k_l * math.tanh(
+            self.x[F2] / p.friction_velocity_rad_s)
 
     def step(self, theta_m_ref: float) -> None:
         """Advance one tick with the set point ``theta_m_ref`` [rad] held."""
@@ -153,13 +179,9 @@ class FlexibleLinkPlant:
         _, _, coulomb, k_l = p.reflected
         u = self.voltage(theta_m_ref)
         self.saturated = abs(u) > p.voltage_limit_v
-        if self.saturated:
-            u_sat = math.copysign(p.voltage_limit_v, u)
-            drive_torque = k_l * u_sat - self.gauge_torque
-            mode, first = "saturated", u_sat
-        else:
-            drive_torque = k_l * u - self.gauge_torque
-            mode, first = "closed", theta_m_ref
+        mode = "saturated" if self.saturated else "closed"
+        u_applied = math.copysign(p.voltage_limit_v, u) if self.saturated else u
+        drive_torque = k_l * u_applied - self.gauge_torque
         omega_m = self.x[OMEGA_M]
         if omega_m == 0.0 and abs(drive_torque) <= coulomb:
             mode += "_stuck"
@@ -167,8 +189,10 @@ class FlexibleLinkPlant:
         else:
             direction = omega_m if omega_m != 0.0 else drive_torque
             friction = -math.copysign(coulomb, direction)
+        if not self.saturated:
+            friction += k_l * self.feedforward()  # a constant torque over the tick, like friction
         phi, gam = self._modes[mode]
-        new = phi @ self.x + gam @ np.array([first, friction])
+        new = phi @ self.x + gam @ np.array([theta_m_ref, u_applied, friction])
         if omega_m != 0.0 and new[OMEGA_M] * omega_m < 0.0:
             new[OMEGA_M] = 0.0
         self.x = new
@@ -176,27 +200,33 @@ class FlexibleLinkPlant:
 
 
 def _systems(p: PlantParams, g: DriveGains) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Continuous (A, B) of each mode; inputs are [set point or voltage, friction torque]."""
+    """Continuous (A, B) of each mode; inputs: [set point, saturated voltage, held torque]."""
     j, nu, _, k_l = p.reflected
-    k, c, it = p.stiffness_nm_per_rad, p.link_damping, p.link_inertia
-    link = np.zeros((5, 5))
-    link[THETA_M, OMEGA_M] = 1.0
-    link[THETA_T, OMEGA_T] = 1.0
-    link[OMEGA_M, [THETA_M, OMEGA_M, THETA_T, OMEGA_T]] = [-k / j, -(nu + c) / j, k / j, c / j]
-    link[OMEGA_T, [THETA_M, OMEGA_M, THETA_T, OMEGA_T]] = [k / it, c / it, -k / it, -c / it]
-    closed = link.copy()
-    closed[OMEGA_M, THETA_M] -= k_l * g.kp / j
-    closed[OMEGA_M, OMEGA_M] -= k_l * g.kv / j
-    closed[OMEGA_M, XI] += k_l * g.ki / j
-    closed[XI, THETA_M] = -1.0
-    b_closed = np.zeros((5, 2))
-    b_closed[OMEGA_M] = [k_l * g.kp * g.b / j, 1.0 / j]
-    b_closed[XI, 0] = 1.0
-    b_open = np.zeros((5, 2))
-    b_open[OMEGA_M] = [k_l / j, 1.0 / j]
-    systems = {"closed": (closed, b_closed), "saturated": (link, b_open)}
-    for name, (a, b) in list(systems.items()):
-        a_stuck, b_stuck = a.copy(), b.copy()
+    k, c, it, mu = p.stiffness_nm_per_rad, p.link_damping, p.link_inertia, p.mu_s
+    a = np.zeros((N_STATES, N_STATES))
+    b = np.zeros((N_STATES, 3))
+    a[THETA_M, OMEGA_M] = a[THETA_T, OMEGA_T] = a[F1, F2] = 1.0
+    a[OMEGA_M, [THETA_M, OMEGA_M, THETA_T, OMEGA_T]] = [-k / j, -(nu + c) / j, k / j, c / j]
+    a[OMEGA_T, [THETA_M, OMEGA_M, THETA_T, OMEGA_T]] = [k / it, c / it, -k / it, -c / it]
+    a[F2, [F1, F2]] = [-1 / mu**2, -2 / mu]
+    b[F2, 0] = 1 / mu**2
+    b[OMEGA_M, 2] = 1 / j
+    saturated = (a.copy(), b.copy())
+    saturated[1][OMEGA_M, 1] = k_l / j
+    closed = (a.copy(), b.copy())
+    ac, bc = closed
+    # r_f = c0 f1 + c1 f2 + d r enters u through Kp·b and the integrator xi' = r_f − theta_m
+    gain_rf = k_l * g.kp * g.b / j
+    ac[OMEGA_M, THETA_M] -= k_l * g.kp / j
+    ac[OMEGA_M, OMEGA_M] -= k_l * g.kv / j
+    ac[OMEGA_M, XI] += k_l * g.ki / j
+    ac[OMEGA_M, [F1, F2]] += [gain_rf * g.c0, gain_rf * g.c1]
+    bc[OMEGA_M, 0] += gain_rf * g.d
+    ac[XI, [THETA_M, F1, F2]] = [-1.0, g.c0, g.c1]
+    bc[XI, 0] = g.d
+    systems = {"closed": closed, "saturated": saturated}
+    for name, (am, bm) in list(systems.items()):
+        a_stuck, b_stuck = am.copy(), bm.copy()
         a_stuck[[THETA_M, OMEGA_M]] = 0.0
         b_stuck[[THETA_M, OMEGA_M]] = 0.0
         systems[name + "_stuck"] = (a_stuck, b_stuck)
@@ -210,9 +240,3 @@ def _discretise(a: np.ndarray, b: np.ndarray, ts: float) -> tuple[np.ndarray, np
     aug[:n, :n], aug[:n, n:] = a, b
     e = expm(aug * ts)
     return e[:n, :n], e[:n, n:]
-
-
-def _replace(params: PlantParams, **changes: float) -> PlantParams:
-    from dataclasses import replace
-
-    return replace(params, **changes)

@@ -41,6 +41,9 @@ RULES: dict[str, tuple[type, Any]] = {
     "motor.gear_ratio": (float, POS),
     "motor.voltage_limit_v": (float, (0.1, 32.0)),
     "drive.mu_s": (float, (0.004, 1.0)),
+    "drive.feedback_mu_s": (float, (0.001, 1.0)),
+    "drive.friction_compensation": (float, (0.0, 1.0)),
+    "drive.friction_velocity_rad_s": (float, (1e-4, 10.0)),
     "drive.integral_pole_rad_s": (float, NONNEG),
     "encoder.lsb_rad": (float, (1e-5, 0.01)),
     "gauge.offset_nm": (float, (-5.0, 5.0)),
@@ -84,6 +87,17 @@ RULES: dict[str, tuple[type, Any]] = {
     "smith.k0_nm_per_rad": (float, POS),
     "smith.adaptive": (bool, None),
     "smith.max_delay_s": (float, (0.01, 10.0)),
+    "supervisor.rest_s": (float, (0.01, 600.0)),
+    "supervisor.reference_deadband_rad": (float, NONNEG),
+    "supervisor.rest_average_s": (float, (0.002, 10.0)),
+    "supervisor.onset_jitter_factor": (float, NONNEG),
+    "supervisor.lock_timeout_s": (float, (0.1, 60.0)),
+    "supervisor.restart_on_error": (bool, None),
+    "supervisor.error_notch_q": (float, (0.1, 100.0)),
+    "supervisor.error_highpass_s": (float, (0.01, 100.0)),
+    "supervisor.error_window_s": (float, (0.002, 10.0)),
+    "supervisor.error_threshold_rad": (float, POS),
+    "supervisor.error_holdoff_s": (float, (0.0, 600.0)),
 }
 
 

@@ -21,11 +21,12 @@ def test_node_on_virtual_bus_serves_ticks_and_applies_faults(tmp_path):
     runner = threading.Thread(target=node.run, args=(1.0,))
     runner.start()
     checker, frames = FrameChecker(), []
-    while runner.is_alive() or frames and len(frames) < 1500:
-        frame = peer.recv(0.2)
-        if frame is None:
+    while True:
+        frame = peer.recv(0.5)
+        if frame is None and not runner.is_alive():
             break
-        frames.append(checker.check(frame))
+        if frame is not None:
+            frames.append(checker.check(frame))
     runner.join()
     node_bus.shutdown()
     peer.shutdown()

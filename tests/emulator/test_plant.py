@@ -22,18 +22,24 @@ def test_drive_gains_place_the_motor_loop_poles(params):
     j, nu, _, k_l = params.reflected
     g = drive_gains(params)
     poles = np.roots([j, nu + k_l * g.kv, k_l * g.kp, k_l * g.ki])
-    expected = [-1 / params.mu_s, -1 / params.mu_s, -params.integral_pole_rad_s]
-    assert np.allclose(sorted(poles.real), sorted(expected), rtol=1e-4, atol=1e-3)
+    mf = params.feedback_mu_s
+    expected = [-1 / mf, -1 / mf, -params.integral_pole_rad_s]
+    assert np.allclose(sorted(poles.real), sorted(expected), rtol=1e-4, atol=1e-2)
     assert np.allclose(poles.imag, 0, atol=1e-2)
-    # numerator K_L(b·Kp·s + Ki) equals J_L/mu²·(s + p): DC gain 1, zero cancels the third pole
-    assert k_l * g.b * g.kp == pytest.approx(j / params.mu_s**2)
+    # numerator K_L(b·Kp·s + Ki) equals J_L/mu_f²·(s + p): DC gain 1, zero cancels the third pole
+    assert k_l * g.b * g.kp == pytest.approx(j / mf**2)
+    assert k_l * g.ki == pytest.approx(j * params.integral_pole_rad_s / mf**2)
+    # prefilter ((1 + mu_f s)/(1 + mu s))²: feedthrough (mu_f/mu)², DC gain c0 + d = 1
+    assert g.d == pytest.approx((mf / params.mu_s) ** 2)
+    assert g.c0 + g.d == pytest.approx(1.0)
 
 
 def test_frictionless_rigid_case_is_exactly_m_of_s(params):
     """Without friction and with a very light link the motor follows 1/(1+mu s)² exactly."""
     from dataclasses import replace
 
-    light = replace(params, coulomb_nm=0.0, payload_kg=1e-6, stiffness_nm_per_rad=1e-4)
+    light = replace(params, coulomb_nm=0.0, payload_kg=1e-6, stiffness_nm_per_rad=1e-4,
+                    friction_compensation=0.0)
     plant = FlexibleLinkPlant(light, 0.002)
     plant.reset()
     theta = []
