@@ -56,6 +56,11 @@ RULES: dict[str, tuple[type, Any]] = {
     "link.jitter_s": (float, (0.0, 0.5)),
     "link.loss": (float, FRACTION),
     "link.endpoint": (str, "nonempty"),
+    "link.seed": (int, NONNEG),
+    "link.connect_timeout_s": (float, (0.01, 600.0)),
+    "link.ack_timeout_s": (float, (0.01, 600.0)),
+    "gateway.spin_s": (float, (0.0, 0.002)),
+    "gateway.realtime_priority": (int, (0, 99)),
     "estimator.delay_method": (str, ("exact", "pade")),
     "estimator.tau_max_s": (float, (0.01, 5.0)),
     "estimator.fit_every_ticks": (int, (1, 1000)),
@@ -91,6 +96,8 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.reference_deadband_rad": (float, NONNEG),
     "supervisor.rest_average_s": (float, (0.002, 10.0)),
     "supervisor.onset_jitter_factor": (float, NONNEG),
+    "supervisor.min_gauge_excursion_nm": (float, NONNEG),
+    "supervisor.min_motor_excursion_rad": (float, NONNEG),
     "supervisor.lock_timeout_s": (float, (0.1, 60.0)),
     "supervisor.restart_on_error": (bool, None),
     "supervisor.error_notch_q": (float, (0.1, 100.0)),
@@ -98,6 +105,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.error_window_s": (float, (0.002, 10.0)),
     "supervisor.error_threshold_rad": (float, POS),
     "supervisor.error_holdoff_s": (float, (0.0, 600.0)),
+    "supervisor.error_kd_factor": (float, FRACTION),
 }
 
 

@@ -1,0 +1,157 @@
+"""The controller process (``hil controller``): the ControllerCore as a CAN node on any bus.
+
+Event driven: each tick's ENCODER + GAUGE pair (matched by their Tick) is one controller step, and
+its DRIVE_CMD goes out at once, so the controller adds no clock phase of its own to the loop. When
+the sensors go stale (none for ``timing.sensor_stale_s``) it keeps sending its held output every
+Ts and reports it. The Enable / FaultReset bits come from the drive state in DRIVE_STATUS
+(controller.commander). Delay fits run beside the tick loop (controller.fitting).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+
+from controller.commander import DriveCommander
+from controller.core import ControllerCore
+from controller.fitting import FitRunner
+from protocol.bus import OwnEchoFilter
+from protocol.frames import FrameChecker, FrameEncoder, message
+from protocol.records import CsvRecorder
+from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
+
+OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
+RUNNING = 1
+THETA_REF_LIMIT = message("DRIVE_CMD").get_signal_by_name("ThetaMRef").maximum
+TRACE_COLUMNS = (
+    "tick", "t_s", "reference_rad", "theta_m_ref_rad", "theta_m_rad", "gauge_nm",
+    "tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio",
+    "omega_locked", "tau_locked", "identifying", "step_us", "stale",
+)
+TELEMETRY_EVERY = 10
+
+
+class ControllerNode:
+    """Runs ``core`` against ``bus`` until ``stop()``; ``reference()`` gives the tip reference."""
+
+    def __init__(self, cfg: dict[str, Any], bus: can.BusABC, core: ControllerCore,
+                 reference: Callable[[], float] = lambda: 0.0,
+                 publish: Callable[[dict[str, Any]], None] | None = None,
+                 trace_path: str | Path | None = None) -> None:
+        self.bus, self.core, self.reference, self.publish = bus, core, reference, publish
+        self.stale_s = cfg["timing"]["sensor_stale_s"]
+        self.frames = FrameEncoder()
+        self.checker = FrameChecker()
+        self.commander = DriveCommander()
+        self.fits = FitRunner(core.supervisor)
+        self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
+        self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
+        self._pending: dict[int, dict[str, float]] = {}
+        self._sync_tick = 0
+        self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
+        self._t0 = time.monotonic()
+        self.steps = self.stale_sends = self.clamped = 0
+        self._stale = False
+        self._stop = False
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Serve until stopped or for ``duration_s``; flushes the trace at the end."""
+        end = math.inf if duration_s is None else time.monotonic() + duration_s
+        try:
+            while not self._stop and time.monotonic() < end:
+                frame = self.bus.recv(TS_S)
+                now = time.monotonic()
+                if frame is not None:
+                    self._handle(frame, now)
+                self.fits.poll()
+                self._keep_alive(now)
+        finally:
+            self.fits.close()
+            if self.trace:
+                self.trace.close()
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"steps": self.steps, "stale_sends": self.stale_sends, "clamped": self.clamped,
+                "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
+                "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
+                "telemetry": self.core.telemetry()}
+
+    # -- frames ---------------------------------------------------------------------------------
+
+    def _handle(self, frame: can.Message, now: float) -> None:
+        if self.echo.is_echo(frame) or frame.is_error_frame:
+            return
+        checked = self.checker.check(frame)
+        if not checked.accepted:
+            return
+        sig = checked.signals
+        if checked.name in ("ENCODER", "GAUGE"):
+            tick = int(sig["Tick"])
+            sample = self._pending.setdefault(tick, {})
+            sample[checked.name] = sig["ThetaM" if checked.name == "ENCODER" else "GaugeTorque"]
+            if len(sample) == 2:
+                del self._pending[tick]
+                self._step(tick, sample["ENCODER"], sample["GAUGE"], now)
+            if len(self._pending) > 8:
+                self._pending.pop(min(self._pending))
+        elif checked.name == "DRIVE_STATUS":
+            self.commander.on_status(int(sig["State"]))
+        elif checked.name == "SYNC":
+            self._sync_tick = int(sig["Tick"])
+
+    def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
+        r = self.reference()
+        start = time.perf_counter_ns()
+        u = self.core.step(r, theta_m, gauge)
+        step_us = (time.perf_counter_ns() - start) / 1e3
+        self.fits.submit_if_wanted()
+        self._last_sensor, self._stale = now, False
+        self.steps += 1
+        self._send(u, now)
+        if self.trace or (self.publish and self.steps % TELEMETRY_EVERY == 0):
+            tel = self.core.telemetry()
+            if self.trace:
+                self._record(tick, now, r, u, theta_m, gauge, tel, step_us)
+            if self.publish and self.steps % TELEMETRY_EVERY == 0:
+                self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
+                              "stale": self._stale, "steps": self.steps})
+
+    def _keep_alive(self, now: float) -> None:
+        if now - self._last_sensor > self.stale_s and now - self._last_sent >= TS_S:
+            self._stale = True
+            held = self.core.hold()
+            if held == held:
+                self.stale_sends += 1
+                self._send(held, now)
+        if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
+            self._last_heartbeat = now
+            self.bus.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,
+                                             UptimeMs=round((now - self._t0) * 1000)))
+
+    def _send(self, u: float, now: float) -> None:
+        if u != u:
+            return
+        if abs(u) > THETA_REF_LIMIT:
+            u = math.copysign(THETA_REF_LIMIT, u)
+            self.clamped += 1
+        enable, reset = self.commander.bits()
+        self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
+                                         FaultReset=int(reset), SyncTick=self._sync_tick & 0xFFFF))
+        self._last_sent = now
+
+    def _record(self, tick: int, now: float, r: float, u: float, theta_m: float, gauge: float,
+                tel: dict[str, Any], step_us: float) -> None:
+        assert self.trace is not None
+        self.trace.write((tick, round(now - self._t0, 6), r, u, theta_m, gauge,
+                          tel["tip_estimate_rad"], tel["omega_hat"], tel["k_hat"],
+                          tel["tau_hat"], tel["mu_hat"], tel["omega_ratio"], tel["tau_ratio"],
+                          int(tel["omega_locked"]), int(tel["tau_locked"]),
+                          int(tel["identifying"]), round(step_us, 1), int(self._stale)))

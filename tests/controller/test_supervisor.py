@@ -1,0 +1,209 @@
+"""Adaptive supervisor in closed loop with the real plant (MATH.md §3–§9; controller/supervisor.py).
+
+Truths: ω = PlantParams.omega (clamped-base sqrt(k/(m l²)), the payload in effect); τ = the round
+trip (1 + d)·Ts of the delay line including the transport tick, which is what the ZOH-corrected
+fit estimates (see tests/controller/sil.py). Lock times are from the motor motion onset found by
+the supervisor (|θm − rest mean| > max(3.5 LSB, 6 × rest jitter rms)), which is itself checked to
+lie within 0.15 s of the arrival of the move's first set point at the drive. Run with -s to see
+the figures of every move.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.supervisor import ErrorDetector
+from tests.controller.sil import (
+    CONTINUOUS,
+    DELAY_BEFORE_MOVE,
+    DELAY_MID_REST,
+    NOMINAL,
+    PAYLOAD,
+    TS,
+    Run,
+    cached_run,
+    describe,
+    load_cfg,
+    move_metrics,
+    ptp,
+    simulate,
+)
+
+pytestmark = pytest.mark.slow
+
+
+def show(name: str, run: Run) -> None:
+    print(f"\n--- {name}\n{describe(run)}")
+
+
+def assert_locks(run: Run, index: int, omega_s: float, omega_tol: float, tau_s: float,
+                 tau_tol: float) -> None:
+    """Move ``index`` locked ω and τ within the given times after onset [s] and tolerances."""
+    m = move_metrics(run)[index]
+    assert 0.0 <= m.onset_s - m.arrival_s <= 0.15, m
+    assert m.first_lock_tick is not None and m.first_lock_tick * TS >= m.start_s + m.arrival_s
+    assert m.omega_lock_s <= omega_s and abs(m.omega_error) <= omega_tol, m
+    assert m.tau_lock_s <= tau_s and abs(m.tau_error) <= tau_tol, m
+
+
+def assert_settles(run: Run, moves: range, tau_s: float) -> None:
+    """Each listed move: overshoot ≤ 5 %, ±5 % settling within 1.2 s + τ of its start."""
+    metrics = move_metrics(run)
+    for i in moves:
+        assert metrics[i].overshoot <= 0.05, metrics[i]
+        assert metrics[i].settling_s <= 1.2 + tau_s, metrics[i]
+
+
+def assert_quiet_end(run: Run) -> None:
+    """No growing oscillation over the final rest: the tip's peak-to-peak over its last 3 s is
+    below 1e-2 rad and not above 1.5 × that of 3–6 s after the last move (+ 1 mrad). At rest the
+    tip jitters by 2–8 mrad with friction (0.5–3 mrad without): gauge noise through D^α."""
+    end, last_move = run.t[-1], run.scenario.moves[-1][0]
+    final = ptp(run, end - 3.0, end)
+    assert final <= 1e-2 and final <= 1.5 * ptp(run, last_move + 3.0, last_move + 6.0) + 1e-3
+
+
+# ------------------------------------------------------------------------------ unit level
+
+
+def test_error_detector_removes_the_model_mode_and_the_offset() -> None:
+    w = 9.11
+    det = ErrorDetector(TS, w, 5.0, 1.0, 0.1)
+    t = np.arange(round(20.0 / TS)) * TS
+    ms = [det.update(0.13 * math.sin(w * x + 0.3) - 0.03) for x in t]
+    assert math.sqrt(ms[-1]) < 2e-4  # 0.13 rad at w* and −χ/k̂ are gone
+    det = ErrorDetector(TS, 11.52, 5.0, 1.0, 0.1)  # the plant at 9.11 while the model is 11.52
+    ms = [det.update(0.05 * math.sin(w * x)) for x in t]
+    assert math.sqrt(ms[-1]) > 0.02
+
+
+def test_nothing_locks_or_restarts_at_rest() -> None:
+    run = simulate(load_cfg(), replace(NOMINAL, moves=(), t_end_s=8.0))
+    assert run.core.lock_events == [] and run.core.restart_events == []
+    assert not run.identifying.any()
+    # the gauge noise through D^α makes the tip jitter (measured ≈ 2.4 mrad peak), nothing more
+    assert np.max(np.abs(run.tip)) < 5e-3
+
+
+def test_a_move_too_small_to_move_the_motor_times_out() -> None:
+    cfg = load_cfg()
+    run = simulate(cfg, replace(NOMINAL, moves=((1.0, 2e-4),), t_end_s=7.0))
+    tel = run.core.telemetry()
+    assert tel["restarts"] == 1 and tel["locks"] == 0 and tel["timeouts"] == 1
+    wait_s = cfg["estimator"]["tau_max_s"] + cfg["supervisor"]["lock_timeout_s"]
+    assert np.flatnonzero(run.identifying)[-1] * TS <= 1.0 + wait_s  # from onset, else start
+    assert tel["tau_hat"] == cfg["smith"]["tau0_s"] and not tel["identifying"]
+
+
+# ------------------------------------------------------------------------------ nominal plant
+
+
+def test_every_maneuver_restarts_and_locks_omega_and_tau() -> None:
+    run = cached_run(NOMINAL)
+    show("nominal", run)
+    assert [e["reason"] for e in run.core.restart_events] == ["maneuver"] * len(NOMINAL.moves)
+    for i in range(len(NOMINAL.moves)):
+        assert_locks(run, i, omega_s=0.7, omega_tol=2e-3, tau_s=0.5, tau_tol=1e-2)
+    assert run.core.supervisor.timeouts == 0
+
+
+def test_moves_after_the_first_lock_meet_overshoot_and_settling() -> None:
+    run = cached_run(NOMINAL)
+    assert_settles(run, range(1, len(NOMINAL.moves)), tau_s=0.462)
+    assert_quiet_end(run)
+
+
+def test_identification_runs_from_the_maneuver_start_to_the_second_lock() -> None:
+    run = cached_run(NOMINAL)
+    ident = np.flatnonzero(run.identifying)
+    deadband_ticks = 2  # r moves by < reference_deadband_rad over the quintic's first 2 ticks
+    assert 0 <= ident[0] - run.tick(NOMINAL.moves[0][0]) <= deadband_ticks
+    ends = list(ident[np.flatnonzero(np.diff(ident) > 1)]) + [ident[-1]]  # per maneuver
+    starts = [e["tick"] for e in run.core.restart_events] + [len(run.t)]
+    second_locks = [max(e["tick"] for e in run.core.lock_events if k0 <= e["tick"] < k1)
+                    for k0, k1 in zip(starts[:-1], starts[1:], strict=True)]
+    assert [k + 1 for k in ends] == second_locks  # both estimators stopped at the second lock
+
+
+def test_prediction_error_detector_stays_quiet_with_a_right_model() -> None:
+    run = cached_run(NOMINAL)
+    threshold = run.cfg["supervisor"]["error_threshold_rad"]
+    assert run.armed.any()
+    assert run.pe_rms[run.armed].max() < 0.5 * threshold
+
+
+# ------------------------------------------------------------------------------ plant changes
+
+
+def test_payload_change_between_moves_relocks_and_settles() -> None:
+    run = cached_run(PAYLOAD)
+    show("payload 50 -> 80 g at 20 s", run)
+    assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2)
+    assert run.core.telemetry()["omega_hat"] == pytest.approx(run.omega_true[-1], rel=5e-3)
+    assert_settles(run, range(3, len(PAYLOAD.moves)), tau_s=0.462)
+    assert_quiet_end(run)
+
+
+def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked() -> None:
+    run = cached_run(DELAY_MID_REST)
+    show("delay 0.46 -> 0.56 s at 20 s (mid-rest)", run)
+    errors = [e for e in run.core.restart_events if e["reason"] == "error"]
+    assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < 22.0  # detected at rest
+    assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2)
+    assert run.core.telemetry()["tau_hat"] == pytest.approx(0.562, rel=1e-2)
+    assert not run.core.supervisor.safe
+    assert_settles(run, range(3, len(DELAY_MID_REST.moves)), tau_s=0.562)
+    assert_quiet_end(run)
+
+
+def test_delay_jump_just_before_a_move_is_relocked_by_the_maneuver_restart() -> None:
+    run = cached_run(DELAY_BEFORE_MOVE)
+    show("delay 0.46 -> 0.56 s at 24.8 s", run)
+    assert all(e["reason"] == "maneuver" for e in run.core.restart_events)
+    assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2)
+    assert_settles(run, range(3, len(DELAY_BEFORE_MOVE.moves)), tau_s=0.562)
+    assert_quiet_end(run)
+
+
+def test_payload_change_without_rest_is_caught_by_the_prediction_error() -> None:
+    run = cached_run(CONTINUOUS)
+    show("payload 50 -> 80 g at 18.5 s, moves 2 s apart", run)
+    reasons = [e["reason"] for e in run.core.restart_events]
+    assert reasons == ["maneuver", "maneuver", "error"]
+    k_err = run.core.restart_events[-1]["tick"]
+    lock = next(e for e in run.core.lock_events if e["tick"] > k_err)
+    assert lock["kind"] == "omega" and (lock["tick"] - k_err) * TS <= 1.0
+    assert lock["value"] == pytest.approx(run.omega_true[-1], rel=5e-3)
+    assert not run.core.supervisor.safe  # triggered in motion: full Kd kept
+    late = move_metrics(run)[6:]
+    assert all(m.overshoot <= 0.05 and m.settling_s <= 1.2 + 0.462 for m in late), late
+
+
+# ------------------------------------------------------------------------------ variants
+
+
+def test_without_adaptation_nothing_is_retuned() -> None:
+    run = cached_run(replace(NOMINAL, overrides=(("smith__adaptive", False),)))
+    show("smith.adaptive = false (tau0 = 0.5 s against 0.462 s)", run)
+    cfg = run.cfg["smith"]
+    tel = run.core.telemetry()
+    assert (tel["omega_hat"], tel["tau_hat"]) == (cfg["omega0_rad_s"], cfg["tau0_s"])
+    assert run.core.lock_events and not any(e["applied"] for e in run.core.lock_events)
+    first = move_metrics(run)[0]
+    assert abs(first.omega_error) <= 2e-3 and abs(first.tau_error) <= 1e-2  # still identified
+    print(f"tip peak-to-peak: {ptp(run, 1.0, 13.0):.3f} rad over the first move, "
+          f"{ptp(run, 49.0, 61.0):.3f} rad over the last")
+
+
+def test_paper_tuning_with_the_plain_predictor() -> None:
+    over = (("tuning__rule", "paper"), ("smith__predictor", "plain"))
+    run = cached_run(replace(NOMINAL, overrides=over))
+    show("paper tuning (omega_c = 12.26), plain Smith predictor", run)
+    for i in range(len(NOMINAL.moves)):
+        assert_locks(run, i, omega_s=0.7, omega_tol=2e-3, tau_s=0.5, tau_tol=1e-2)
+    worst = max(m.overshoot for m in move_metrics(run)[1:])
+    print(f"worst overshoot after the first lock: {100 * worst:.1f} %")
