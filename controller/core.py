@@ -67,6 +67,17 @@ class ControllerCore:
         """Restarts since start: {reason: 'maneuver'|'error', tick}."""
         return self.supervisor.restart_events
 
+    TRACE_FIELDS = ("tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat",
+                    "omega_ratio", "tau_ratio", "omega_locked", "tau_locked", "identifying")
+
+    def trace_row(self) -> tuple[float, ...]:
+        """The TRACE_FIELDS of this tick as floats: a cheap subset of :meth:`telemetry`."""
+        sp, sup = self.smith, self.supervisor
+        p = sp.params
+        return (float(sp.y_meas), p.omega_rad_s, p.k_nm_per_rad, p.tau_s, p.mu_s,
+                sup.omega_ratio, sup.tau_ratio, float(sup.omega_locked), float(sup.tau_locked),
+                float(sup.identifying))
+
     def telemetry(self) -> dict[str, float | bool | int]:
         """Model in use (``*_hat``, kd, alpha), sentinel state since the last restart
         (``*_locked``, ``*_ratio``: S/|Z|, nan when not fed) and supervisor counters."""

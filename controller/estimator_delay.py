@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from controller.operators import Chain
@@ -209,6 +208,10 @@ class PadeDelayEstimator:
 # --------------------------------------------------------------------------------------------
 
 
+LM_MAX_ITERATIONS = 30
+LM_STEP_TOL = 1e-3  # stop when a step moves each parameter by < 0.1 % of its difference step
+
+
 def motor_foh_filter(mu: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact FOH (triangle-hold) discretisation of M(s) = 1/(1+μs)²: (b, a) in powers of z⁻¹."""
     q = math.exp(-ts / mu)
@@ -322,22 +325,44 @@ class ExactDelayEstimator:
     def _refine(
         self, u: np.ndarray, y: np.ndarray, p0: tuple[float, float], ynorm: float, allowance: float
     ) -> tuple[tuple[float, float], float]:
-        """Bounded least squares from p0; return ((τ, μ), relative residual net of allowance)."""
-        ts = self.ts
+        """Bounded Levenberg–Marquardt from p0; return ((τ, μ), relative residual net of
+        allowance). Two parameters: central-difference Jacobian, 2×2 normal equations."""
         lo = (0.0, MU_BOUNDS_S[0])
         hi = (self.tau_max, MU_BOUNDS_S[1])
-        x0 = [min(max(p0[i], lo[i] + 1e-9), hi[i] - 1e-9) for i in range(2)]
-
-        def residual(p: np.ndarray) -> np.ndarray:
-            return simulate_delayed_motor(u, p[0], p[1], ts) - y
-
-        sol = least_squares(
-            residual, x0, bounds=(lo, hi), method="trf", x_scale=[ts, 0.01],
-            diff_step=1e-7, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=60,
-        )
-        excess = max(2.0 * sol.cost - allowance, 0.0)
+        p = np.clip(np.asarray(p0, dtype=float), lo, hi)
+        r = simulate_delayed_motor(u, p[0], p[1], self.ts) - y
+        cost = float(r @ r)
+        steps = np.array([0.05 * self.ts, 1e-4])
+        lam = 1e-3
+        for _ in range(LM_MAX_ITERATIONS):
+            jac = np.empty((len(y), 2))
+            for i in range(2):
+                dp = np.zeros(2)
+                dp[i] = steps[i]
+                hi_p, lo_p = np.clip(p + dp, lo, hi), np.clip(p - dp, lo, hi)
+                jac[:, i] = (simulate_delayed_motor(u, *hi_p, self.ts)
+                             - simulate_delayed_motor(u, *lo_p, self.ts)) / (hi_p[i] - lo_p[i])
+            a_mat, grad = jac.T @ jac, jac.T @ r
+            improved = False
+            for _ in range(8):
+                damped = a_mat + lam * np.diag(np.diag(a_mat) + 1e-30)
+                p_new = np.clip(p - np.linalg.solve(damped, grad), lo, hi)
+                r_new = simulate_delayed_motor(u, p_new[0], p_new[1], self.ts) - y
+                cost_new = float(r_new @ r_new)
+                if cost_new < cost:
+                    improved = True
+                    lam = max(lam / 4.0, 1e-9)
+                    break
+                lam *= 8.0
+            if not improved:
+                break
+            step = np.abs(p_new - p) / steps
+            p, r, cost = p_new, r_new, cost_new
+            if step.max() < LM_STEP_TOL:
+                break
+        excess = max(cost - allowance, 0.0)
         rel = math.sqrt(excess) / ynorm if ynorm > 0.0 else math.inf
-        return (float(sol.x[0]), float(sol.x[1])), rel
+        return (float(p[0]), float(p[1])), rel
 
 
 def make_delay_estimator(

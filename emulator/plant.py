@@ -125,8 +125,14 @@ class FlexibleLinkPlant:
     def _configure(self, params: PlantParams) -> None:
         self.params = params
         self.gains = drive_gains(params)
-        self._modes = {name: _discretise(a, b, self.ts_s)
+        # [Phi | Gamma] of each mode, applied to [x; set point, voltage, held torque]
+        self._modes = {name: np.hstack(_discretise(a, b, self.ts_s))
                        for name, (a, b) in _systems(params, self.gains).items()}
+        self._w = np.zeros(N_STATES + 3)
+        _, _, self._coulomb, self._k_l = params.reflected
+        self._k, self._c = params.stiffness_nm_per_rad, params.link_damping
+        self._ff = params.friction_compensation * self._coulomb / self._k_l
+        self._ff_v = params.friction_velocity_rad_s
 
     def set_payload(self, payload_kg: float) -> None:
         """Change the tip mass at run time (the state is kept)."""
@@ -155,44 +161,41 @@ class FlexibleLinkPlant:
     @property
     def gauge_torque(self) -> float:
         """True coupling torque Gamma at the base of the link [N·m]."""
-        p, x = self.params, self.x
-        return p.stiffness_nm_per_rad * (x[THETA_M] - x[THETA_T]) + p.link_damping * (
-            x[OMEGA_M] - x[OMEGA_T])
+        x = self.x
+        return float(self._k * (x[THETA_M] - x[THETA_T]) + self._c * (x[OMEGA_M] - x[OMEGA_T]))
 
     def voltage(self, theta_m_ref: float) -> float:
         """Unsaturated drive voltage for set point ``theta_m_ref`` in the present state [V]."""
         g, x = self.gains, self.x
         r_f = g.c0 * x[F1] + g.c1 * x[F2] + g.d * theta_m_ref
         pid = g.kp * (g.b * r_f - x[THETA_M]) + g.ki * x[XI] - g.kv * x[OMEGA_M]
-        return pid + self.feedforward()
+        return float(pid) + self.feedforward()
 
     def feedforward(self) -> float:
         """Friction feed-forward voltage u_ff [V], held over the tick."""
-        p = self.params
-        _, _, coulomb, k_l = p.reflected
-        return p.friction_compensation * coulomb / k_l * math.tanh(
-            self.x[F2] / p.friction_velocity_rad_s)
+        return self._ff * math.tanh(float(self.x[F2]) / self._ff_v)
 
     def step(self, theta_m_ref: float) -> None:
         """Advance one tick with the set point ``theta_m_ref`` [rad] held."""
-        p = self.params
-        _, _, coulomb, k_l = p.reflected
+        limit, coulomb, k_l = self.params.voltage_limit_v, self._coulomb, self._k_l
         u = self.voltage(theta_m_ref)
-        self.saturated = abs(u) > p.voltage_limit_v
+        self.saturated = abs(u) > limit
         mode = "saturated" if self.saturated else "closed"
-        u_applied = math.copysign(p.voltage_limit_v, u) if self.saturated else u
+        u_applied = math.copysign(limit, u) if self.saturated else u
         drive_torque = k_l * u_applied - self.gauge_torque
-        omega_m = self.x[OMEGA_M]
+        omega_m = float(self.x[OMEGA_M])
         if omega_m == 0.0 and abs(drive_torque) <= coulomb:
             mode += "_stuck"
-            friction = 0.0
+            torque = 0.0
         else:
             direction = omega_m if omega_m != 0.0 else drive_torque
-            friction = -math.copysign(coulomb, direction)
+            torque = -math.copysign(coulomb, direction)
         if not self.saturated:
-            friction += k_l * self.feedforward()  # a constant torque over the tick, like friction
-        phi, gam = self._modes[mode]
-        new = phi @ self.x + gam @ np.array([theta_m_ref, u_applied, friction])
+            torque += k_l * self.feedforward()  # a constant torque over the tick, like friction
+        w = self._w
+        w[:N_STATES] = self.x
+        w[N_STATES:] = (theta_m_ref, u_applied, torque)
+        new = self._modes[mode] @ w
         if omega_m != 0.0 and new[OMEGA_M] * omega_m < 0.0:
             new[OMEGA_M] = 0.0
         self.x = new

@@ -3,7 +3,10 @@ expectations bound. Times in s from the scenario start unless a name says otherw
 
 Moves are measured on the TRUE tip angle theta_t: overshoot beyond the target in % of the move,
 ±5 % settling time from the move start (the operator's command, so it includes the delay), and the
-tip error 10 s after the move (or at the end of its rest when that is shorter).
+steady-state tip error 10 s after the move: the mean over the 1 s centred there (or the last 1 s of
+a shorter rest). A mean, because gauge noise through D^alpha and the motor's stick-slip leave a
+jitter of a few mrad peak-to-peak at rest (reported apart as the final ripple), while the error
+the paper's claim is about is the offset (fractional creep, gauge offset leakage).
 """
 
 from __future__ import annotations
@@ -17,15 +20,18 @@ from protocol.timing import TS_S
 from rig.scenario import Scenario
 
 STEADY_AFTER_S = 10.0
+STEADY_WINDOW_S = 1.0
 ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
+COMPANION = {"omega": "k", "tau": "mu"}  # locked together with the main estimate
 METRICS = {
     "omega.lock_after_onset_s": "first omega lock, s after the motor onset of its move",
     "omega.lock_error_pct": "|error| of the first omega lock [%]",
     "tau.lock_after_onset_s": "first tau lock, s after the motor onset of its move",
     "tau.lock_error_pct": "|error| of the first tau lock [%] (round trip)",
-    "moves.overshoot_pct_max": "largest overshoot of the moves after the first lock [%]",
-    "moves.settling_excess_s_max": "largest (settling time - true delay) after the first lock",
-    "moves.steady_state_error_rad_max": "largest |tip error| 10 s after a move",
+    "moves.overshoot_pct_max": "largest overshoot of the tuned moves [%] (see _tuned_moves)",
+    "moves.settling_excess_s_max": "largest (settling time - true delay) of the tuned moves",
+    "events.move_settling_s_max": "largest settling time of the first move after each event",
+    "moves.steady_state_error_rad_max": "largest |mean tip error| over 1 s, 10 s after a move",
     "moves.final_ripple_rad_max": "largest tip peak-to-peak over the last 2 s of a rest",
     "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
     "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
@@ -62,11 +68,13 @@ def move_metrics(trace: dict[str, np.ndarray], first: int, end: int, start: floa
     settled = outside.size == 0 or outside[-1] < len(tip) - 1
     settling = float(t[outside[-1] + 1]) if outside.size and settled else (
         0.0 if settled else math.inf)
-    at = min(len(tip) - 1, round(STEADY_AFTER_S / TS_S))
+    half = round(STEADY_WINDOW_S / TS_S / 2)
+    at = min(len(tip) - 1 - half, round(STEADY_AFTER_S / TS_S))
+    steady = tip[max(0, at - half):at + half + 1]
     ripple_from = max(0, len(tip) - round(2.0 / TS_S))
     return {"start_s": float(trace["t_s"][first]), "target_rad": target,
             "overshoot_pct": overshoot, "settling_5pct_s": settling,
-            "steady_state_error_rad": float(tip[at] - target),
+            "steady_state_error_rad": float(steady.mean() - target),
             "steady_state_at_s": float(t[at]),
             "final_ripple_rad": float(np.ptp(tip[ripple_from:])),
             "tau_truth_s": float(trace["tau_truth"][first])}
@@ -77,11 +85,13 @@ def lock_list(trace: dict[str, np.ndarray], locks: list[dict[str, Any]]) -> dict
     out: dict[str, list] = {name: [] for name in ESTIMATES}
     for lock in locks:
         tick = int(lock["tick"])
-        for name, value in lock.items():
-            if name in ESTIMATES:
-                truth = float(trace[ESTIMATES[name]][tick])
-                out[name].append({"at_s": tick * TS_S, "value": float(value), "truth": truth,
-                                  "error_pct": (float(value) / truth - 1) * 100})
+        companion = COMPANION[lock["kind"]]
+        for name, value in ((lock["kind"], lock["value"]), (companion, lock.get(companion))):
+            if value is None:
+                continue
+            truth = float(trace[ESTIMATES[name]][min(tick, len(trace["t_s"]) - 1)])
+            out[name].append({"at_s": tick * TS_S, "value": float(value), "truth": truth,
+                              "error_pct": (float(value) / truth - 1) * 100})
     return out
 
 
@@ -128,8 +138,7 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
         out[f"{name}.lock_after_onset_s"] = None if lock is None or onset is None else (
             lock["at_s"] - onset)
         out[f"{name}.lock_error_pct"] = None if lock is None else abs(lock["error_pct"])
-    first_lock = max((est[n][0]["at_s"] for n in ("omega", "tau") if est[n]), default=None)
-    after = [m for m in moves if first_lock is not None and m["start_s"] > first_lock]
+    after = _tuned_moves(moves, est, events)
     out["moves.overshoot_pct_max"] = _max(m["overshoot_pct"] for m in after)
     out["moves.settling_excess_s_max"] = _max(m["settling_5pct_s"] - m["tau_truth_s"]
                                               for m in after)
@@ -137,11 +146,30 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
                                                    for m in moves)
     out["moves.final_ripple_rad_max"] = _max(m["final_ripple_rad"] for m in moves)
     relevant = [e for e in events if e["kind"] in ("payload", "delay")]
+    out["events.move_settling_s_max"] = _max(
+        next((m["settling_5pct_s"] for m in moves if m["start_s"] >= e["at_s"]), None)
+        for e in relevant)
     out["events.relock_after_onset_s_max"] = _max(e["relock_after_onset_s"] for e in relevant)
     out["events.relock_omega_error_pct_max"] = _max(abs(e["omega_error_pct"]) for e in relevant
                                                     if e["omega_error_pct"] is not None)
     out["events.relock_tau_error_pct_max"] = _max(abs(e["tau_error_pct"]) for e in relevant
                                                   if e["tau_error_pct"] is not None)
+    return out
+
+
+def _tuned_moves(moves: list[dict], est: dict[str, list], events: list[dict]) -> list[dict]:
+    """Moves made with a model identified on the present plant: after the first locks of both
+    omega and tau, and with both locked again since the last plant or link event."""
+    locks = sorted(lk["at_s"] for name in ("omega", "tau") for lk in est[name])
+    changes = [e["at_s"] for e in events if e["kind"] in ("payload", "delay")]
+    out = []
+    for m in moves:
+        before = [c for c in changes if c < m["start_s"]]
+        since = before[-1] if before else -math.inf
+        tuned = all(any(since < lk["at_s"] < m["start_s"] for lk in est[name])
+                    for name in ("omega", "tau"))
+        if tuned and locks:
+            out.append(m)
     return out
 
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from controller.core import ControllerCore
 
+from controller.core import ControllerCore
 from emulator.drive import FAULT, Drive
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
@@ -24,15 +24,13 @@ from protocol.timing import TS_S
 from rig.delayline import DelayLine
 from rig.scenario import Event, Scenario
 
-COLUMNS = (
-    "t_s", "reference_rad", "theta_m_ref_sent_rad", "theta_m_ref_applied_rad", "theta_m_rad",
-    "encoder_rad", "gauge_meas_nm", "gauge_true_nm", "theta_t_rad", "tip_estimate_rad",
-    "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio", "omega_locked",
-    "tau_locked", "identifying", "omega_truth", "k_truth", "tau_truth", "mu_truth", "payload_kg",
-    "drive_state",
+RECORDED = (
+    "t_s", "reference_rad", "theta_m_ref_sent_rad", "theta_m_rad", "encoder_rad",
+    "gauge_meas_nm", "gauge_true_nm", "theta_t_rad", "theta_m_ref_applied_rad",
+    *ControllerCore.TRACE_FIELDS, "tau_truth", "payload_kg", "drive_state",
 )
-TELEMETRY = ("tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio",
-             "tau_ratio", "omega_locked", "tau_locked", "identifying")
+DERIVED = ("omega_truth", "k_truth", "mu_truth")
+COLUMNS = RECORDED + DERIVED
 SIL_EVENTS = ("payload", "delay", "gauge_offset", "gauge_drift", "link_cut")
 
 
@@ -92,12 +90,13 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     forward: DelayLine[float] = DelayLine(d_fwd + 1)
     back: DelayLine[tuple[float, float]] = DelayLine(d_ret)
     n = round(scenario.duration_s / TS_S)
-    rows = np.full((n, len(COLUMNS)), np.nan)
+    reference = [scenario.reference(k * TS_S) for k in range(n)]
+    rows: list[tuple] = []
     step_ns = np.zeros(n, dtype=np.int64)
     pending = sorted(scenario.events, key=lambda e: e.at_s)
     log: list[dict[str, Any]] = []
     sensors = (0.0, 0.0)
-    u = 0.0
+    clock = time.perf_counter_ns
     start = time.perf_counter()
     for k in range(n):
         now = k * TS_S
@@ -105,24 +104,38 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             log.append(_apply(pending.pop(0), k, rig, forward, back))
         back.push(k, rig.sense())
         arrived = back.pop_due(k)
-        r = scenario.reference(now)
-        t0 = time.perf_counter_ns()
+        r = reference[k]
+        t0 = clock()
         if arrived:
             sensors = arrived[-1]
             u = core.step(r, *sensors)
         else:
             u = core.hold()
-        step_ns[k] = time.perf_counter_ns() - t0
+        step_ns[k] = clock() - t0
         forward.push(k, u)
         due = forward.pop_due(k)
+        plant = rig.plant
+        row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
+               plant.theta_t)
         applied = rig.advance(now, due[-1] if due else None)
-        _record(rows[k], now, r, u, applied, rig, sensors, core.telemetry(), forward.delay,
-                back.delay)
+        rows.append((*row, applied, *core.trace_row(), (forward.delay + back.delay) * TS_S,
+                     plant.params.payload_kg, rig.drive.state))
         if progress and k % 5000 == 0:
             progress(k / n)
     wall = time.perf_counter() - start
-    trace = {name: rows[:, i] for i, name in enumerate(COLUMNS)}
-    return SimResult(scenario.name, trace, list(core.lock_events), log, step_ns / 1e3, wall, cfg)
+    return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
+                     step_ns / 1e3, wall, cfg)
+
+
+def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:
+    """The trace as COLUMNS arrays (plant truths derived from the recorded payload)."""
+    data = np.array(rows, dtype=float).reshape(-1, len(RECORDED))
+    out = {name: data[:, i] for i, name in enumerate(RECORDED)}
+    p = rig.params
+    out["omega_truth"] = np.sqrt(p.stiffness_nm_per_rad / (out["payload_kg"] * p.length_m**2))
+    out["k_truth"] = np.full(len(data), p.stiffness_nm_per_rad)
+    out["mu_truth"] = np.full(len(data), p.mu_s)
+    return out
 
 
 def _apply(event: Event, k: int, rig: _Rig, forward: DelayLine, back: DelayLine) -> dict:
@@ -140,13 +153,3 @@ def _apply(event: Event, k: int, rig: _Rig, forward: DelayLine, back: DelayLine)
     return {"at_s": k * TS_S, "kind": event.kind, "value": event.value}
 
 
-def _record(row: np.ndarray, now: float, r: float, u: float, applied: float, rig: _Rig,
-            sensors: tuple[float, float], tel: dict[str, Any], d_fwd: int, d_ret: int) -> None:
-    """One COLUMNS row; the true round trip is the two delay lines (forward includes transport)."""
-    p = rig.plant
-    params = p.params
-    row[0:10] = (now, r, u, applied, p.theta_m, sensors[0], sensors[1], p.gauge_torque,
-                 p.theta_t, tel["tip_estimate_rad"])
-    row[10:19] = [float(tel[name]) for name in TELEMETRY[1:]]
-    row[19:25] = (params.omega, params.stiffness_nm_per_rad, (d_fwd + d_ret) * TS_S,
-                  params.mu_s, params.payload_kg, rig.drive.state)

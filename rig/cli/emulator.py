@@ -24,6 +24,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--summary", default=None, metavar="FILE",
                    help="write the final counters and timing as JSON")
     p.add_argument("--quiet", action="store_true", help="no live summary")
+    p.add_argument("--zenoh", action="store_true",
+                   help="take plant/sensor faults from Zenoh (hil fault) via link.endpoint")
     p.set_defaults(func=run)
 
 
@@ -36,6 +38,13 @@ def run(args: argparse.Namespace) -> int:
     bus = open_bus(cfg["bus"])
     live = None if args.quiet else (lambda snap: print(format_emulator_line(snap), flush=True))
     node = EmulatorNode(cfg, bus, trace_path=args.trace, on_second=live)
+    faults = None
+    if args.zenoh:
+        from emulator.faults import FaultListener
+        from protocol.link import split_endpoints
+
+        faults = FaultListener(node, cfg["rig"]["name"],
+                               split_endpoints(cfg["link"]["endpoint"])).start()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: node.stop())
     if not args.quiet:
@@ -45,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         node.run(args.duration)
     finally:
+        if faults:
+            faults.close()
         bus.shutdown()
         snapshot = node.snapshot()
         if args.summary:

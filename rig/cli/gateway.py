@@ -1,0 +1,115 @@
+"""``hil gateway``: the rig end of the operator link, between the rig bus and Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from emulator.clock import tune_for_realtime
+from protocol.bus import open_bus
+from protocol.link import session_config, split_endpoints
+from rig import config
+from rig.gateway import Gateway, timing_stats_us
+
+
+def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser("gateway", parents=[common],
+                              help="rig end of the Zenoh link: rig bus <-> Zenoh with link delays")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--summary", default=None, metavar="FILE",
+                   help="write the final counters and timing as JSON")
+    p.add_argument("--quiet", action="store_true", help="no live line (faults are still logged)")
+    p.set_defaults(func=run)
+
+
+def log(text: str) -> None:
+    """One log line with the wall-clock time."""
+    now = time.time()
+    print(f"{time.strftime('%H:%M:%S', time.localtime(now))}.{int(now % 1 * 1000):03d} {text}",
+          flush=True)
+
+
+class LiveLine:
+    """Prints one line a second with the figures of that second."""
+
+    def __init__(self) -> None:
+        self._seen = {"forward": 0, "return": 0}
+
+    def __call__(self, gw: Gateway) -> None:
+        p99 = {}
+        for direction, samples in gw.release_error_s.items():
+            new = samples[self._seen[direction]:]
+            self._seen[direction] = len(samples)
+            p99[direction] = timing_stats_us(new)["p99_us"]
+        c = gw.counts
+        print(f"t={gw.uptime_s:7.2f}s  down {c['down_frames']} -> rig "
+              f"{c['forwarded']}  rig {c['rig_frames']} -> up {c['returned']}  release p99 "
+              f"{p99['forward']:.0f}/{p99['return']:.0f} us  delay {gw.forward.delay:g}/"
+              f"{gw.back.delay:g} s  dropped {gw.forward.dropped}/{gw.back.dropped}", flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    cfg = config.load(args.config, args.overrides)
+    if args.duration is not None and args.duration <= 0:
+        print(f"error: --duration = {args.duration}: must be > 0", file=sys.stderr)
+        return 2
+    endpoints = split_endpoints(cfg["link"]["endpoint"])
+    try:
+        session = zenoh.open(session_config(endpoints, listen=True))
+    except zenoh.ZError as err:
+        print(f"error: gateway: cannot listen on {','.join(endpoints)}: "
+              f"{str(err).split(' at /')[0]}", file=sys.stderr)
+        return 1
+    bus = open_bus(cfg["bus"])
+    gateway = Gateway(cfg, bus, session, log=log, on_second=None if args.quiet else LiveLine())
+    try:
+        gateway.declare()
+        tuned = tune_for_realtime(cfg["gateway"]["realtime_priority"])
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: gateway.stop())
+        link, bus_cfg = cfg["link"], cfg["bus"]
+        log(f"gateway hil/{cfg['rig']['name']} on {','.join(endpoints)} <-> {bus_cfg['interface']} "
+            f"{bus_cfg['channel']}:{bus_cfg['port']}; forward {link['forward_delay_s']:g} s, "
+            f"return {link['return_delay_s']:g} s ({', '.join(tuned) or 'default scheduling'})")
+        gateway.run(args.duration)
+    finally:
+        session.close()
+        bus.shutdown()
+        snapshot = gateway.snapshot()
+        if args.summary:
+            Path(args.summary).write_text(json.dumps(snapshot, indent=1))
+    if not args.quiet:
+        print_summary(snapshot)
+    return 0
+
+
+def print_summary(snap: dict[str, Any]) -> None:
+    """Final table of a gateway run."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"gateway: {snap['t_s']:.2f} s")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    for name, count in sorted(snap["counts"].items()):
+        table.add_row(name, str(count))
+    table.add_row("dropped forward / return", f"{snap['dropped']['forward']} / "
+                                              f"{snap['dropped']['return']}")
+    for direction, st in snap["release_error"].items():
+        table.add_row(f"release error {direction} p50 / p99 / max",
+                      f"{st['p50_us']:.0f} / {st['p99_us']:.0f} / {st['max_us']:.0f} us")
+    lat = snap["down_latency"]
+    table.add_row("can/down one-way latency p50 / p99 / max",
+                  f"{lat['p50_us']:.0f} / {lat['p99_us']:.0f} / {lat['max_us']:.0f} us")
+    seq = snap["down_sequence"]
+    table.add_row("can/down gaps / reordered / late", f"{seq['gaps']} / {seq['reordered']} / "
+                                                      f"{seq['late']}")
+    Console().print(table)
