@@ -52,8 +52,13 @@ def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, floa
     return out
 
 
-def motion_onset(theta_m: np.ndarray, first: int, end: int, threshold_rad: float) -> int | None:
-    moved = np.nonzero(np.abs(theta_m[first:end] - theta_m[first]) > threshold_rad)[0]
+def motion_onset(theta_m: np.ndarray, first: int, end: int, threshold_rad: float,
+                 jitter_factor: float) -> int | None:
+    """First tick of [first, end) where the motor has left its rest position by more than the
+    threshold, or than ``jitter_factor`` standard deviations of its jitter over the 1 s before."""
+    rest = theta_m[max(0, first - round(1.0 / TS_S)):first + 1]
+    level = max(threshold_rad, jitter_factor * float(np.std(rest)))
+    moved = np.nonzero(np.abs(theta_m[first:end] - rest.mean()) > level)[0]
     return None if moved.size == 0 else first + int(moved[0])
 
 
@@ -96,14 +101,17 @@ def lock_list(trace: dict[str, np.ndarray], locks: list[dict[str, Any]]) -> dict
 
 
 def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: list[dict],
-            scenario: Scenario, onset_threshold_rad: float) -> dict[str, Any]:
-    """The metrics.json body (without timing and bus, which the caller adds)."""
+            scenario: Scenario, cfg: dict[str, Any]) -> dict[str, Any]:
+    """The metrics.json body (without timing and bus, which the caller adds); the onset rule is
+    the supervisor's (estimator.onset_threshold_lsb, supervisor.onset_jitter_factor)."""
+    threshold = cfg["estimator"]["onset_threshold_lsb"] * cfg["encoder"]["lsb_rad"]
+    jitter_factor = cfg["supervisor"]["onset_jitter_factor"]
     n = len(trace["t_s"])
     windows = move_windows(scenario, n)
     moves, onsets = [], []
     for first, end, start, target in windows:
         moves.append(move_metrics(trace, first, end, start, target))
-        onset = motion_onset(trace["theta_m_rad"], first, end, onset_threshold_rad)
+        onset = motion_onset(trace["theta_m_rad"], first, end, threshold, jitter_factor)
         onsets.append(None if onset is None else onset * TS_S)
         moves[-1]["motor_onset_s"] = onsets[-1]
     estimates = lock_list(trace, locks)

@@ -14,14 +14,9 @@ from rig.scenario import Scenario
 from rig.sim import SimResult, simulate
 
 
-def onset_threshold_rad(cfg: dict[str, Any]) -> float:
-    return cfg["estimator"]["onset_threshold_lsb"] * cfg["encoder"]["lsb_rad"]
-
-
 def evaluate(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[str, Any]:
     """metrics.json body of one SIL result: metrics, timing, summary figures, expectations."""
-    body = M.compute(result.trace, result.locks, result.events, scenario,
-                     onset_threshold_rad(result.cfg))
+    body = M.compute(result.trace, result.locks, result.events, scenario, result.cfg)
     steps = result.step_us
     body["timing"] = {"controller_step_p50_us": float(np.percentile(steps, 50)),
                       "controller_step_p99_us": float(np.percentile(steps, 99)),
