@@ -22,7 +22,8 @@ class FitRunner:
 
     def __init__(self, supervisor: Any) -> None:
         self.supervisor = supervisor
-        supervisor.inline_fit = False
+        self.offloaded = hasattr(supervisor, "take_fit_job")
+        supervisor.inline_fit = not self.offloaded
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="delay-fit")
         self._future: Future | None = None
@@ -32,7 +33,7 @@ class FitRunner:
 
     def submit_if_wanted(self) -> None:
         """Start the wanted fit unless one is running (then the next wanted one catches up)."""
-        if not self.supervisor.wants_fit:
+        if not (self.offloaded and self.supervisor.wants_fit):
             return
         if self._future is not None:
             self.skipped += 1

@@ -9,10 +9,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from rig.cli import bench, design, emulator, fault, gateway, identify, sim
+from rig.cli import bench, controller, design, emulator, fault, gateway, identify, sim
 from rig.errors import ConfigError
 
-SUBCOMMANDS = (emulator, sim, identify, design, bench, gateway, fault)
+SUBCOMMANDS = (emulator, gateway, controller, fault, sim, identify, design, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,104 @@
+"""``hil controller``: the controller process as a CAN node (DESIGN §1).
+
+At the console site (default) it reaches the rig's bus through the ``zenoh`` python-can interface,
+so the link delay is in its loop; at the rig site it uses the local bus. It takes the operator's
+tip reference from ``hil/<rig>/ref`` and publishes ``telemetry/controller``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import can
+
+from controller.core import ControllerCore
+from controller.node import ControllerNode
+from protocol.bus import open_bus
+from protocol.link import LinkKeys, session_config, split_endpoints
+from protocol.operator import decode_ref, encode_telemetry
+from rig import config
+
+
+def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser("controller", parents=[common], help="run the controller process")
+    p.add_argument("--site", choices=["console", "rig"], default="console",
+                   help="console: through the Zenoh link (default); rig: on the local bus")
+    p.add_argument("--duration", type=float, default=None, metavar="S")
+    p.add_argument("--trace", default=None, metavar="FILE", help="per-step CSV")
+    p.add_argument("--summary", default=None, metavar="FILE", help="final counters as JSON")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run)
+
+
+class Reference:
+    """The latest operator tip reference [rad] (written by the Zenoh thread)."""
+
+    def __init__(self) -> None:
+        self.r_rad = 0.0
+        self.updates = self.rejected = 0
+        self._lock = threading.Lock()
+
+    def on_sample(self, sample: Any) -> None:
+        try:
+            value = decode_ref(bytes(sample.payload.to_bytes()))
+        except ValueError:
+            self.rejected += 1
+            return
+        with self._lock:
+            self.r_rad = value
+            self.updates += 1
+
+    def __call__(self) -> float:
+        return self.r_rad
+
+
+def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
+    if site == "rig":
+        return open_bus(cfg["bus"])
+    return can.Bus(interface="zenoh", channel=f"hil/{cfg['rig']['name']}",
+                   endpoint=cfg["link"]["endpoint"], alive="controller")
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    cfg = config.load(args.config, args.overrides)
+    keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
+    try:
+        bus = open_controller_bus(cfg, args.site)
+        session = zenoh.open(session_config(split_endpoints(cfg["link"]["endpoint"]),
+                                            listen=False))
+    except (can.CanError, zenoh.ZError) as err:
+        print(f"error: controller: cannot reach the rig: {err}", file=sys.stderr)
+        return 1
+    reference = Reference()
+    subscriber = session.declare_subscriber(keys.ref, reference.on_sample)
+    token = session.liveliness().declare_token(keys.alive("controller")) \
+        if args.site == "rig" else None
+    publisher = session.declare_publisher(keys.telemetry("controller"))
+    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference,
+                          lambda values: publisher.put(encode_telemetry(values)), args.trace)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: node.stop())
+    if not args.quiet:
+        print(f"controller ({args.site} site) on {bus.channel_info}; Ctrl-C stops", flush=True)
+    try:
+        node.run(args.duration)
+    finally:
+        snapshot = {**node.snapshot(), "reference_updates": reference.updates}
+        if args.summary:
+            Path(args.summary).write_text(json.dumps(snapshot, indent=1, default=str))
+        for entity in (subscriber, token, publisher):
+            if entity is not None:
+                entity.undeclare()
+        session.close()
+        bus.shutdown()
+    if not args.quiet:
+        print(json.dumps({k: snapshot[k] for k in ("steps", "stale_sends", "lost_frames")}))
+    return 0
