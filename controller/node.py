@@ -82,7 +82,8 @@ class ControllerNode:
         return {"steps": self.steps, "stale_sends": self.stale_sends, "clamped": self.clamped,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
-                "telemetry": self.core.telemetry()}
+                "telemetry": self.core.telemetry(), "lock_events": self.core.lock_events,
+                "restart_events": self.core.restart_events}
 
     # -- frames ---------------------------------------------------------------------------------
 

@@ -10,6 +10,7 @@ checks frames (E2E, length, range, id); rejected frames are dropped and counted.
 from __future__ import annotations
 
 import queue
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -172,7 +173,8 @@ class EmulatorNode:
         set_point = self.drive.tick(now, theta_m)
         self._voltage = self.plant.voltage(set_point)
         if self.truth:
-            self.truth.write((tick, round(now, 6), set_point, theta_m, self.plant.theta_t,
+            self.truth.write((tick, round(now, 6), round(time.time(), 6), set_point, theta_m,
+                              self.plant.theta_t,
                               self.plant.gauge_torque, self._sample[1], self._sample[0],
                               self.plant.params.payload_kg, self._voltage, self.drive.state,
                               self.drive.fault_code))

@@ -9,10 +9,21 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from rig.cli import bench, controller, design, emulator, fault, gateway, identify, sim
+from rig.cli import (
+    bench,
+    console,
+    controller,
+    design,
+    emulator,
+    fault,
+    gateway,
+    identify,
+    run,
+    sim,
+)
 from rig.errors import ConfigError
 
-SUBCOMMANDS = (emulator, gateway, controller, fault, sim, identify, design, bench)
+SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,57 @@
+"""``hil console``: the operator console, interactive in a terminal or scripted by a scenario."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from protocol.link import LinkKeys, session_config, split_endpoints
+from rig import config, scenario
+from rig.console import Console, play, write_log
+
+
+def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser("console", parents=[common], help="the operator console")
+    p.add_argument("--script", default=None, metavar="SCENARIO",
+                   help="play a scenario's reference and events (no terminal needed)")
+    p.add_argument("--log", default=None, metavar="FILE", help="write the console log (JSON)")
+    p.add_argument("--capture", default=None, metavar="FILE",
+                   help="interactive: write the last screen as text at exit")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    cfg = config.load(args.config, args.overrides)
+    scen = scenario.load(args.script) if args.script else None
+    keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
+    try:
+        session = zenoh.open(session_config(split_endpoints(cfg["link"]["endpoint"]),
+                                            listen=False))
+    except zenoh.ZError as err:
+        print(f"error: console: cannot reach the rig at {cfg['link']['endpoint']}: {err}",
+              file=sys.stderr)
+        return 1
+    token = session.liveliness().declare_token(keys.alive("console"))
+    console = Console(session, keys, cfg["link"]["ack_timeout_s"])
+    stopping = [False]
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopping.__setitem__(0, True))
+    try:
+        if scen is not None:
+            play(console, scen, stop=lambda: stopping[0])
+        else:
+            from rig.console_tui import run_tui
+
+            run_tui(console, cfg, stop=lambda: stopping[0], capture=args.capture)
+    finally:
+        if args.log:
+            write_log(Path(args.log), console.state)
+        console.close()
+        token.undeclare()
+        session.close()
+    return 0

@@ -1,0 +1,43 @@
+"""``hil run [SCENARIO]``: a HIL run over the real bus and link, writing a run folder."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from rig import config, scenario
+from rig.cli.summary import print_run_summary
+
+
+def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
+    p = subparsers.add_parser("run", parents=[common],
+                              help="HIL run of a scenario over the bus and the Zenoh link")
+    p.add_argument("scenario", nargs="?", default="paper-nominal",
+                   help="scenario name (scenarios/NAME.toml) or file (default paper-nominal)")
+    p.add_argument("--runs", default="runs", metavar="DIR", help="where run folders go")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.progress import Progress
+
+    from rig import hilrun
+
+    cfg = config.load(args.config, args.overrides)
+    scen = scenario.load(args.scenario)
+    scen.config(cfg)  # validate the scenario's overrides before starting anything
+    holder: list[Any] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: holder and holder[0].stop())
+    with Progress(transient=False) as bar:
+        task = bar.add_task(f"{scen.name} (hil, {scen.duration_s:.0f} s)", total=1.0)
+        body, folder = hilrun.run(scen, cfg, args.config, args.overrides, Path(args.runs),
+                                  lambda f: bar.update(task, completed=f), holder.append)
+        bar.update(task, completed=1.0)
+    if body.get("cut_short"):
+        print(f"hil run: cut short; what was recorded is in {folder}", file=sys.stderr)
+    print_run_summary(body, folder)
+    return 0 if body["passed"] else 1

@@ -1,0 +1,100 @@
+"""Merging a HIL run's records into one per-tick trace with the SIL's column names.
+
+Sources: the emulator's ground truth (one row per rig tick, with its wall time), the controller's
+per-step CSV (keyed by the tick of the sensors it used; several files after a controller
+restart), the console log (t = 0 of the scenario, fault acks). Scenario time is wall time minus
+the console's t = 0. The true round trip is forward + return delay + one tick of transport.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.timing import TS_S
+
+CONTROLLER_COLUMNS = {
+    "reference_rad": "reference_rad", "theta_m_ref_sent_rad": "theta_m_ref_rad",
+    "tip_estimate_rad": "tip_estimate_rad", "omega_hat": "omega_hat", "k_hat": "k_hat",
+    "tau_hat": "tau_hat", "mu_hat": "mu_hat", "omega_ratio": "omega_ratio",
+    "tau_ratio": "tau_ratio", "omega_locked": "omega_locked", "tau_locked": "tau_locked",
+    "identifying": "identifying", "controller_step_us": "step_us",
+}
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if len(rows) < 2:
+        return {name: np.zeros(0) for name in (rows[0] if rows else [])}
+    data = np.array(rows[1:], dtype=float)
+    return {name: data[:, i] for i, name in enumerate(rows[0])}
+
+
+def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wall: float,
+          duration_s: float, delay_changes: list[tuple[float, float]]) -> dict[str, np.ndarray]:
+    """Per-tick trace over [0, duration] of scenario time; delay_changes: (t_s, forward s)."""
+    truth = read_csv(folder / "truth.csv")
+    t = truth["wall_s"] - t0_wall
+    keep = (t >= 0) & (t <= duration_s)
+    ticks = truth["tick"][keep].astype(int)
+    out = {"t_s": t[keep], "theta_m_ref_applied_rad": truth["theta_m_ref_rad"][keep],
+           "theta_m_rad": truth["theta_m_rad"][keep], "theta_t_rad": truth["theta_t_rad"][keep],
+           "gauge_true_nm": truth["gauge_true_nm"][keep],
+           "gauge_meas_nm": truth["gauge_meas_nm"][keep], "encoder_rad": truth["encoder_rad"][keep],
+           "payload_kg": truth["payload_kg"][keep], "drive_state": truth["drive_state"][keep]}
+    index = {int(k): i for i, k in enumerate(ticks)}
+    for name in CONTROLLER_COLUMNS:
+        out[name] = np.full(len(ticks), np.nan)
+    for path in controller_files:
+        rows = read_csv(path)
+        if not rows or len(rows.get("tick", [])) == 0:
+            continue
+        where = [(index[int(k)], j) for j, k in enumerate(rows["tick"]) if int(k) in index]
+        if not where:
+            continue
+        dst, src = map(np.array, zip(*where, strict=True))
+        for name, column in CONTROLLER_COLUMNS.items():
+            out[name][dst] = rows[column][src]
+    _fill_forward(out, ("reference_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat"))
+    p = cfg["plant"]
+    out["omega_truth"] = np.sqrt(p["stiffness_nm_per_rad"] / (out["payload_kg"] * p["length_m"]**2))
+    out["k_truth"] = np.full(len(ticks), p["stiffness_nm_per_rad"])
+    out["mu_truth"] = np.full(len(ticks), cfg["drive"]["mu_s"])
+    out["tau_truth"] = _round_trip(out["t_s"], cfg, delay_changes)
+    return out
+
+
+def _fill_forward(out: dict[str, np.ndarray], names: tuple[str, ...]) -> None:
+    """Carry each column's last value over the ticks the controller did not step."""
+    for name in names:
+        x = out[name]
+        idx = np.where(~np.isnan(x), np.arange(len(x)), -1)
+        np.maximum.accumulate(idx, out=idx)
+        out[name] = np.where(idx >= 0, x[np.maximum(idx, 0)], np.nan)
+
+
+def _round_trip(t: np.ndarray, cfg: dict[str, Any], changes: list[tuple[float, float]]
+                ) -> np.ndarray:
+    forward = np.full(len(t), cfg["link"]["forward_delay_s"])
+    for at, value in sorted(changes):
+        forward[t >= at] = value
+    return forward + cfg["link"]["return_delay_s"] + TS_S
+
+
+def controller_locks(summary: Path, trace: Path, index_of_tick: dict[int, int]) -> list[dict]:
+    """Lock events of one controller process with ``tick`` = row of the merged trace."""
+    if not summary.exists() or not trace.exists():
+        return []
+    events = json.loads(summary.read_text()).get("lock_events", [])
+    steps = read_csv(trace).get("tick", np.zeros(0))
+    out = []
+    for ev in events:
+        step = int(ev["tick"])
+        if step < len(steps) and int(steps[step]) in index_of_tick:
+            out.append({**ev, "tick": index_of_tick[int(steps[step])]})
+    return out

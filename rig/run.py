@@ -1,0 +1,195 @@
+"""``hil run``: a scenario over the real bus and link, every process separate (DESIGN §5).
+
+Starts the gateway, the emulator (with its Zenoh fault listener), the controller (console site,
+through the ``zenoh`` interface) and the scripted console, records the rig bus to ``bus.log``,
+restarts the controller on a ``controller_restart`` event, stops everything (also on Ctrl-C,
+keeping what was recorded) and writes the run folder with the same metrics as ``hil sim``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from protocol.bus import open_bus
+from protocol.link import LinkKeys, session_config, split_endpoints
+from rig.faults import wait_alive
+from rig.scenario import Scenario, _toml
+
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 15.0
+
+
+@dataclass
+class Child:
+    name: str
+    popen: subprocess.Popen
+    started_wall: float
+
+
+@dataclass
+class RunState:
+    """What the orchestrator did: processes, restarts, whether the run was cut short."""
+
+    children: list[Child] = field(default_factory=list)
+    controller_files: list[tuple[Path, Path]] = field(default_factory=list)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
+    t0_wall: float | None = None
+    cut_short: bool = False
+
+
+class Orchestrator:
+    """Runs one scenario; ``run()`` returns the RunState once every process has stopped."""
+
+    def __init__(self, cfg: dict[str, Any], scenario: Scenario, folder: Path, config_path: str,
+                 overrides: list[str], progress: Any = None) -> None:
+        self.cfg, self.scenario, self.folder = cfg, scenario, folder
+        self.base_args = ["--config", config_path]
+        for item in [*(f"{k}={_toml(v)}" for k, v in scenario.overrides.items()), *overrides]:
+            self.base_args += ["--set", item]
+        self.progress = progress
+        self.state = RunState()
+        self._stop = threading.Event()
+        self.keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
+        (folder / "logs").mkdir(exist_ok=True)
+
+    def stop(self) -> None:
+        self.state.cut_short = True
+        self._stop.set()
+
+    def run(self) -> RunState:
+        import zenoh
+
+        recorder = BusRecorder(self.cfg["bus"], self.folder / "bus.log")
+        session = zenoh.open(session_config(split_endpoints(self.cfg["link"]["endpoint"]),
+                                            listen=False, connect_timeout_s=START_TIMEOUT_S)) \
+            if self._start_rig() else None
+        try:
+            if session is not None and self._ready(session):
+                recorder.start()
+                self._play(session)
+        finally:
+            self._stop_all()
+            recorder.stop()
+            if session is not None:
+                session.close()
+        return self.state
+
+    def _spawn(self, name: str, *extra: str) -> Child:
+        cmd = [sys.executable, "-m", "rig.cli.main", name, *self.base_args, *extra]
+        log = open(self.folder / "logs" / f"{name}.log", "a")  # noqa: SIM115 - child owns it
+        child = Child(name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT),
+                      time.time())
+        self.state.children.append(child)
+        return child
+
+    def _start_rig(self) -> bool:
+        f = self.folder
+        self._spawn("gateway", "--quiet", "--summary", str(f / "gateway.json"))
+        self._spawn("emulator", "--quiet", "--zenoh", "--trace", str(f / "truth.csv"),
+                    "--summary", str(f / "emulator.json"))
+        return True
+
+    def _start_controller(self) -> None:
+        n = len(self.state.controller_files) + 1
+        trace, summary = self.folder / f"controller-{n}.csv", self.folder / f"controller-{n}.json"
+        self.state.controller_files.append((trace, summary))
+        self._spawn("controller", "--quiet", "--trace", str(trace), "--summary", str(summary))
+
+    def _ready(self, session: Any) -> bool:
+        for name in ("gateway", "emulator"):
+            if not wait_alive(session, self.keys.alive(name), START_TIMEOUT_S):
+                print(f"error: hil run: the {name} did not come up (see {self.folder}/logs)",
+                      file=sys.stderr)
+                self.state.cut_short = True
+                return False
+        self._start_controller()
+        if not wait_alive(session, self.keys.alive("controller"), START_TIMEOUT_S):
+            print(f"error: hil run: the controller did not come up (see {self.folder}/logs)",
+                  file=sys.stderr)
+            self.state.cut_short = True
+            return False
+        return True
+
+    def _play(self, session: Any) -> None:
+        console = self._spawn("console", "--script", self.scenario.name, "--log",
+                              str(self.folder / "console.json"))
+        if not wait_alive(session, self.keys.alive("console"), START_TIMEOUT_S):
+            self.state.cut_short = True
+            return
+        t0 = time.time()
+        self.state.t0_wall = t0
+        restarts = sorted((e for e in self.scenario.events if e.kind == "controller_restart"),
+                          key=lambda e: e.at_s)
+        while console.popen.poll() is None and not self._stop.wait(0.05):
+            t = time.time() - t0
+            if restarts and restarts[0].at_s <= t:
+                self._restart_controller(restarts.pop(0).value, t)
+            if self.progress:
+                self.progress(min(1.0, t / self.scenario.duration_s))
+
+    def _restart_controller(self, down_s: float, at_s: float) -> None:
+        child = next(c for c in reversed(self.state.children) if c.name == "controller")
+        child.popen.send_signal(signal.SIGKILL)
+        child.popen.wait(STOP_TIMEOUT_S)
+        self.state.restarts.append({"at_s": at_s, "kind": "controller_restart", "value": down_s})
+        self._stop.wait(down_s)
+        self._start_controller()
+
+    def _stop_all(self) -> None:
+        order = {"console": 0, "controller": 1, "emulator": 2, "gateway": 3}
+        for child in sorted(self.state.children, key=lambda c: order[c.name]):
+            if child.popen.poll() is None:
+                child.popen.send_signal(signal.SIGTERM)
+                try:
+                    child.popen.wait(STOP_TIMEOUT_S)
+                except subprocess.TimeoutExpired:
+                    child.popen.kill()
+                    child.popen.wait()
+
+
+class BusRecorder:
+    """Records the rig's local bus to a python-can log (candump ``.log``) in a thread."""
+
+    def __init__(self, bus_cfg: dict[str, Any], path: Path) -> None:
+        self.bus_cfg, self.path = bus_cfg, path
+        self.frames = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._record, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(5)
+
+    def _record(self) -> None:
+        bus = open_bus(self.bus_cfg)
+        try:
+            with can.Logger(str(self.path)) as writer:
+                while not self._stop.is_set():
+                    frame = bus.recv(0.1)
+                    if frame is not None:
+                        writer.on_message_received(frame)
+                        self.frames += 1
+        finally:
+            bus.shutdown()
+
+
+def write_state(path: Path, state: RunState) -> None:
+    path.write_text(json.dumps({"t0_wall_s": state.t0_wall, "cut_short": state.cut_short,
+                                "restarts": state.restarts,
+                                "exit_codes": {f"{c.name}-{i}": c.popen.returncode
+                                               for i, c in enumerate(state.children)}},
+                               indent=1))
