@@ -52,6 +52,16 @@ class ControllerCore:
         self._u = u
         return u
 
+    def coast(self, ticks: int = 1) -> float:
+        """Ticks whose sensors never came: the model advances with the held output and the
+        supervisor counts the ticks (identification in progress is not fed). Returns θm*."""
+        if self._u != self._u:
+            return self._u
+        for _ in range(ticks):
+            self.smith.coast()
+            self.supervisor.tick += 1
+        return self._u
+
     def hold(self) -> float:
         """The set point to send when the sensors are stale: the last output, nothing updated
         (nan before the first :meth:`step`: send nothing then)."""

@@ -31,9 +31,11 @@ THETA_REF_LIMIT = message("DRIVE_CMD").get_signal_by_name("ThetaMRef").maximum
 TRACE_COLUMNS = (
     "tick", "t_s", "reference_rad", "theta_m_ref_rad", "theta_m_rad", "gauge_nm",
     "tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio",
-    "omega_locked", "tau_locked", "identifying", "step_us", "stale",
+    "omega_locked", "tau_locked", "identifying", "step_us", "stale", "core_tick",
 )
 TELEMETRY_EVERY = 10
+TICK_MODULO = 1 << 16  # ENCODER/GAUGE carry the low 16 bits of the SYNC tick
+MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
 
 
 class ControllerNode:
@@ -53,6 +55,8 @@ class ControllerNode:
         self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
         self._pending: dict[int, dict[str, float]] = {}
         self._sync_tick = 0
+        self._last_tick: int | None = None
+        self.coasted = 0
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
         self.steps = self.stale_sends = self.clamped = 0
@@ -80,6 +84,7 @@ class ControllerNode:
 
     def snapshot(self) -> dict[str, Any]:
         return {"steps": self.steps, "stale_sends": self.stale_sends, "clamped": self.clamped,
+                "coasted_ticks": self.coasted,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
                 "telemetry": self.core.telemetry(), "lock_events": self.core.lock_events,
@@ -109,6 +114,16 @@ class ControllerNode:
             self._sync_tick = int(sig["Tick"])
 
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
+        """One controller step on the sensors of ``tick``; ticks that never came are coasted
+        first, so the predictor's history stays on the plant's time axis."""
+        if self._last_tick is not None:
+            gap = (tick - self._last_tick - 1) % TICK_MODULO
+            if gap >= TICK_MODULO - 8:
+                return  # an old pair arriving late: already coasted over
+            if 0 < gap <= MAX_COAST_TICKS:
+                self.core.coast(gap)
+                self.coasted += gap
+        self._last_tick = tick
         r = self.reference()
         start = time.perf_counter_ns()
         u = self.core.step(r, theta_m, gauge)
@@ -155,4 +170,5 @@ class ControllerNode:
                           tel["tip_estimate_rad"], tel["omega_hat"], tel["k_hat"],
                           tel["tau_hat"], tel["mu_hat"], tel["omega_ratio"], tel["tau_ratio"],
                           int(tel["omega_locked"]), int(tel["tau_locked"]),
-                          int(tel["identifying"]), round(step_us, 1), int(self._stale)))
+                          int(tel["identifying"]), round(step_us, 1), int(self._stale),
+                          int(tel["tick"]) - 1))

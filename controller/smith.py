@@ -271,6 +271,18 @@ class SmithPredictor:
         self.u = u
         return u
 
+    def coast(self) -> float:
+        """A tick whose sensors never came (link cut, lost frames): the undelayed model goes on
+        with the held output, so its history stays aligned with the plant's ticks; F and D^α
+        keep their memory. Returns the held θm* [rad]."""
+        n, i = self._n, self._i
+        self._y0h[i] = self._x2
+        self._th[i] = self._th[i - 1]
+        self._gh[i] = self._gh[i - 1]
+        self._advance(self.u)
+        self._i = i + 1 if i + 1 < n else 0
+        return self.u
+
     def _advance(self, u: float) -> None:
         """x0[k+1] = Ad x0[k] + Bd u[k] (exact ZOH)."""
         (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3) = self._ad

@@ -69,6 +69,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "estimator.frequency_start": (str, ("onset", "start")),
     "estimator.input_hold": (str, ("zoh", "foh")),
     "estimator.oe_max_rel_residual": (float, (1e-4, 1.0)),
+    "estimator.oe_history_transient_s": (float, (0.0, 5.0)),
     "sentinel.omega.lambda1": (float, (1e-6, 1.0)),
     "sentinel.omega.lambda2": (float, (1e-6, 1.0)),
     "sentinel.omega.delta": (float, POS),
@@ -106,6 +107,8 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.error_threshold_rad": (float, POS),
     "supervisor.error_holdoff_s": (float, (0.0, 600.0)),
     "supervisor.error_kd_factor": (float, FRACTION),
+    "supervisor.error_fit_skip_s": (float, (0.0, 10.0)),
+    "supervisor.error_min_motor_excursion_rad": (float, NONNEG),
 }
 
 

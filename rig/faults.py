@@ -14,7 +14,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from protocol.frames import database
-from protocol.link import FAULT_KINDS, FaultAck, FaultCommand, LinkKeys, fault_target
+from protocol.link import (
+    FAULT_KINDS,
+    FaultAck,
+    FaultCommand,
+    LinkKeys,
+    direct_callback,
+    fault_target,
+)
 from rig.config import NONNEG, POS, RULES
 
 MAX_CORRUPT_COUNT = 10_000
@@ -147,7 +154,7 @@ def send_fault(session: Any, keys: LinkKeys, cmd: FaultCommand, timeout_s: float
             got.append(ack)
             done.set()
 
-    subscriber = session.declare_subscriber(keys.fault_ack, on_ack)
+    subscriber = session.declare_subscriber(keys.fault_ack, direct_callback(on_ack))
     try:
         session.put(keys.fault(cmd.kind), cmd.encode())
         if not done.wait(max(0.0, end - time.monotonic())):

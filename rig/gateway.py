@@ -39,6 +39,7 @@ from protocol.link import (
     LinkKeys,
     SequenceTracker,
     decode_batch,
+    direct_callback,
     encode_batch,
     fault_target,
 )
@@ -204,8 +205,8 @@ class Gateway:
         self._ack = self.session.declare_publisher(self.keys.fault_ack)
         self._declared = [
             self._up, self._ack,
-            self.session.declare_subscriber(self.keys.can_down, self._on_down),
-            self.session.declare_subscriber(self.keys.fault(), self._on_fault),
+            self.session.declare_subscriber(self.keys.can_down, direct_callback(self._on_down)),
+            self.session.declare_subscriber(self.keys.fault(), direct_callback(self._on_fault)),
             self.session.liveliness().declare_token(self.keys.alive("gateway")),
         ]
 

@@ -56,7 +56,8 @@ def evaluate(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunSt
     index = {int(k): i for i, k in enumerate(kept)}
     locks = [lk for tr, sm in state.controller_files
              for lk in hiltrace.controller_locks(sm, tr, index)]
-    events = [{"at_s": e.at_s, "kind": e.kind, "value": e.value} for e in scenario.events]
+    events = [{"at_s": e.at_s, "kind": e.kind, "value": e.value} for e in scenario.events
+              if e.kind != "controller_restart"] + state.restarts
     body = {**base, **M.compute(trace, locks, events, scenario, cfg)}
     body["timing"] = _timing(folder, trace)
     body["bus"] = _bus(folder, state, scenario.duration_s, cfg["bus"]["bitrate"])
@@ -99,7 +100,7 @@ def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict
 def _report(folder: Path, cfg: dict[str, Any], body: dict[str, Any],
             trace: dict[str, np.ndarray]) -> None:
     deltas = (cfg["sentinel"]["omega"]["delta"], cfg["sentinel"]["tau"]["delta"])
-    images = [report.plot_tip(folder / "tip.png", trace, None, ""),
+    images = [report.plot_tip(folder / "tip.png", trace, None, "", body.get("outages", [])),
               report.plot_estimates(folder / "estimates.png", trace),
               report.plot_sentinels(folder / "sentinels.png", trace, deltas)]
     adaptation = report.plot_adaptation(folder / "adaptation.png", trace, None, "",

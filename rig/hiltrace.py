@@ -87,14 +87,16 @@ def _round_trip(t: np.ndarray, cfg: dict[str, Any], changes: list[tuple[float, f
 
 
 def controller_locks(summary: Path, trace: Path, index_of_tick: dict[int, int]) -> list[dict]:
-    """Lock events of one controller process with ``tick`` = row of the merged trace."""
+    """Lock events of one controller process with ``tick`` = row of the merged trace (the
+    controller's core tick is mapped to the sensor tick of the step it happened in)."""
     if not summary.exists() or not trace.exists():
         return []
     events = json.loads(summary.read_text()).get("lock_events", [])
-    steps = read_csv(trace).get("tick", np.zeros(0))
+    rows = read_csv(trace)
+    sensor_tick = dict(zip(rows.get("core_tick", []), rows.get("tick", []), strict=True))
     out = []
     for ev in events:
-        step = int(ev["tick"])
-        if step < len(steps) and int(steps[step]) in index_of_tick:
-            out.append({**ev, "tick": index_of_tick[int(steps[step])]})
+        tick = sensor_tick.get(float(ev["tick"]))
+        if tick is not None and int(tick) in index_of_tick:
+            out.append({**ev, "tick": index_of_tick[int(tick)]})
     return out

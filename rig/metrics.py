@@ -36,6 +36,9 @@ METRICS = {
     "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
     "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
     "events.relock_tau_error_pct_max": "largest |tau error| at relock [%]",
+    "outage.faulted": "1 when the drive faulted (watchdog) during every link/controller outage",
+    "outage.recovered_after_s_max": "latest return to ENABLED after an outage ended [s]",
+    "outage.hold_motion_rad_max": "largest motor motion while the drive held after an outage",
     "sim.realtime_factor": "simulated time / wall time",
     "bus.lost_frames": "frames lost on the bus (HIL only)",
     "timing.late_ticks": "late rig ticks (HIL only)",
@@ -116,7 +119,8 @@ def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: l
         moves[-1]["motor_onset_s"] = onsets[-1]
     estimates = lock_list(trace, locks)
     return {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
-            "estimates": estimates, "events": _events(events, estimates, moves)}
+            "estimates": estimates, "events": _events(events, estimates, moves),
+            "outages": outages(trace, events)}
 
 
 def _events(events: list[dict], estimates: dict[str, list], moves: list[dict]) -> list[dict]:
@@ -132,6 +136,27 @@ def _events(events: list[dict], estimates: dict[str, list], moves: list[dict]) -
                     else relocked - onset,
                     "omega_error_pct": relock["omega"]["error_pct"] if relock["omega"] else None,
                     "tau_error_pct": relock["tau"]["error_pct"] if relock["tau"] else None})
+    return out
+
+
+OUTAGES = ("link_cut", "controller_restart")
+ENABLED_STATE, FAULT_STATE = 1, 2
+
+
+def outages(trace: dict[str, np.ndarray], events: list[dict]) -> list[dict[str, Any]]:
+    """Each link cut or controller outage: did the drive fault and hold, when did it recover."""
+    t, state, theta = trace["t_s"], trace["drive_state"], trace["theta_m_rad"]
+    out = []
+    for ev in (e for e in events if e["kind"] in OUTAGES):
+        end = ev["at_s"] + ev["value"]
+        window = (t >= ev["at_s"]) & (t <= end + 2.0)
+        faulted = np.nonzero(window & (state == FAULT_STATE))[0]
+        back = np.nonzero((t >= end) & (state == ENABLED_STATE))[0]
+        motion = float(np.ptp(theta[faulted])) if faulted.size else None
+        out.append({**ev, "end_s": end, "faulted": bool(faulted.size),
+                    "fault_at_s": float(t[faulted[0]]) if faulted.size else None,
+                    "recovered_after_s": float(t[back[0]] - end) if back.size else None,
+                    "hold_motion_rad": motion})
     return out
 
 
@@ -162,6 +187,10 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
                                                     if e["omega_error_pct"] is not None)
     out["events.relock_tau_error_pct_max"] = _max(abs(e["tau_error_pct"]) for e in relevant
                                                   if e["tau_error_pct"] is not None)
+    cuts = metrics.get("outages", [])
+    out["outage.faulted"] = float(all(c["faulted"] for c in cuts)) if cuts else None
+    out["outage.recovered_after_s_max"] = _max(c["recovered_after_s"] for c in cuts)
+    out["outage.hold_motion_rad_max"] = _max(c["hold_motion_rad"] for c in cuts)
     return out
 
 

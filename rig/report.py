@@ -19,9 +19,16 @@ import numpy as np  # noqa: E402
 Trace = dict[str, np.ndarray]
 
 
-def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str) -> Path:
+def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
+             outages: list[dict[str, Any]] = ()) -> Path:
     fig, ax = plt.subplots(figsize=(10, 4.5))
     t = trace["t_s"]
+    for i, cut in enumerate(outages):
+        ax.axvspan(cut["at_s"], cut["end_s"], color="tab:red", alpha=0.15,
+                   label="link / controller outage" if i == 0 else None)
+        if cut.get("fault_at_s") is not None:
+            ax.axvline(cut["fault_at_s"], color="tab:red", ls=":", lw=1,
+                       label="drive watchdog fault" if i == 0 else None)
     ax.plot(t, trace["reference_rad"], "k--", lw=1, label="reference r")
     ax.plot(t, trace["theta_m_rad"], color="0.6", lw=0.8, label="motor θm")
     ax.plot(t, trace["tip_estimate_rad"], color="tab:orange", lw=0.8, label="tip estimate")
@@ -121,6 +128,12 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
              _table("Events", ["at [s]", "kind", "value", "next onset [s]", "relocked [s]"],
                     [[x["at_s"], x["kind"], x["value"], x["detected_s"], x["relocked_s"]]
                      for x in m["events"]]),
+             _table("Outages (link cut, controller restart)",
+                    ["at [s]", "kind", "length [s]", "drive faulted", "fault at [s]",
+                     "re-enabled after [s]", "motion while held [rad]"],
+                    [[x["at_s"], x["kind"], x["value"], x["faulted"], x["fault_at_s"],
+                      x["recovered_after_s"], x["hold_motion_rad"]]
+                     for x in m.get("outages", [])]),
              _table("Timing", ["figure", "value"], [[k, v] for k, v in m["timing"].items()])]
     if m.get("bus"):
         parts.append(_table("Bus", ["figure", "value"], [[k, v] for k, v in m["bus"].items()]))

@@ -110,7 +110,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             sensors = arrived[-1]
             u = core.step(r, *sensors)
         else:
-            u = core.hold()
+            u = core.coast()
         step_ns[k] = clock() - t0
         forward.push(k, u)
         due = forward.pop_due(k)

@@ -52,7 +52,8 @@ def run(scenario: Scenario, base_cfg: dict[str, Any], root: Path = runfolder.RUN
     label = _label(scenario.compare)
     deltas = (cfg["sentinel"]["omega"]["delta"], cfg["sentinel"]["tau"]["delta"])
     other_trace = other.trace if other is not None else None
-    images = [report.plot_tip(folder / "tip.png", main.trace, other_trace, label),
+    images = [report.plot_tip(folder / "tip.png", main.trace, other_trace, label,
+                              body["outages"]),
               report.plot_estimates(folder / "estimates.png", main.trace),
               report.plot_sentinels(folder / "sentinels.png", main.trace, deltas)]
     adaptation = report.plot_adaptation(folder / "adaptation.png", main.trace, other_trace,

@@ -8,7 +8,8 @@ on the endpoint itself, standing in for a gateway (benchmarks, tests).
 The endpoint comes from the ``endpoint`` (or ``endpoints``) argument, else ``$HIL_LINK_ENDPOINT``,
 else ``link.endpoint`` of hil.toml (the ``config`` argument, ``$HIL_CONFIG`` or ``./hil.toml``);
 the channel defaults to ``hil/<rig.name>``. So ``python -m can.logger -i zenoh -c hil/bench1``
-works as is, and ``--bus-kwargs endpoint=tcp/host:7447`` points it elsewhere.
+works as is, and ``--bus-kwargs endpoint=tcp/host:7447`` (last on the command line) or
+``HIL_LINK_ENDPOINT=tcp/host:7447`` points it, ``cantools monitor`` or ``can.viewer`` elsewhere.
 
 Received frames are stamped with their arrival time (``time.time()``, [s]) or, with
 ``timestamps="source"``, with the time the rig's gateway heard them on the rig bus.
@@ -30,10 +31,12 @@ from protocol.link import (
     LinkKeys,
     SequenceTracker,
     decode_batch,
+    direct_callback,
     encode_batch,
     session_config,
     split_endpoints,
 )
+from rig.errors import ConfigError
 
 CONFIG_ENV = "HIL_CONFIG"
 SIDES = ("console", "rig")
@@ -79,11 +82,17 @@ class ZenohBus(can.BusABC):
         endpoint = endpoint or kwargs.pop("endpoints", None) or os.environ.get(ENDPOINT_ENV)
         cfg = None
         if endpoint is None or channel is None or connect_timeout_s is None:
-            cfg = _hil_config(config)
+            try:
+                cfg = _hil_config(config)
+            except ConfigError as err:
+                raise can.CanInitializationError(f"zenoh: {err}") from None
         if endpoint is None and cfg is None:
             raise can.CanInitializationError(
                 f"zenoh: no endpoint (pass endpoint=..., set ${ENDPOINT_ENV} or use a hil.toml)")
-        self.endpoints = split_endpoints(endpoint or cfg["link"]["endpoint"])  # type: ignore[index]
+        try:
+            self.endpoints = split_endpoints(endpoint or cfg["link"]["endpoint"])  # type: ignore
+        except ValueError as err:
+            raise can.CanInitializationError(f"zenoh: {err}") from None
         if channel is None:
             if cfg is None:
                 raise can.CanInitializationError("zenoh: no channel (pass channel='hil/<rig>')")
@@ -120,7 +129,8 @@ class ZenohBus(can.BusABC):
         self._publisher = self._session.declare_publisher(
             out_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME)
-        self._subscriber = self._session.declare_subscriber(in_key, self._on_sample)
+        self._subscriber = self._session.declare_subscriber(in_key,
+                                                            direct_callback(self._on_sample))
         self._token = (self._session.liveliness().declare_token(self.keys.alive(alive))
                        if alive else None)
 
