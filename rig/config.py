@@ -109,6 +109,9 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.error_kd_factor": (float, FRACTION),
     "supervisor.error_fit_skip_s": (float, (0.0, 10.0)),
     "supervisor.error_min_motor_excursion_rad": (float, NONNEG),
+    "supervisor.error_fit_max_rel_residual": (float, (1e-4, 1.0)),
+    "supervisor.error_fit_reference_ratio": (float, (1.0, 1000.0)),
+    "supervisor.error_provisional_kd_factor": (float, FRACTION),
 }
 
 

@@ -21,8 +21,10 @@ from rich.console import Group
 from rich.live import Live
 from rich.table import Table
 
+from protocol.frames import choice_names
 from rig.console import Console
 
+DRIVE_STATES = choice_names("DRIVE_STATUS", "State")
 STEP_RAD = 0.1
 DELAY_STEP_S = 0.1
 CUT_S = 0.3
@@ -87,6 +89,8 @@ def screen(op: Operator) -> Group:
         values.add_column(col, justify="right")
     for label, key, unit in TELEMETRY_ROWS:
         v = tel.get(key)
+        if key == "drive_state" and v is not None:
+            v = DRIVE_STATES.get(int(v), str(v))
         shown = "—" if v is None else (f"{v:.5g} {unit}" if isinstance(v, float) else str(v))
         nominal = op.nominal.get(key)
         values.add_row(label, shown, "" if nominal is None else f"{nominal:g}")
@@ -96,10 +100,12 @@ def screen(op: Operator) -> Group:
     for name, up in sorted(st.alive.items()):
         procs.add_row(name, "[green]alive[/]" if up else "[red]gone[/]")
     log = Table(title="log", expand=False)
-    log.add_column("event")
+    log.add_column("event", max_width=70)
     for entry in st.log[-6:]:
         log.add_row(_describe(entry))
-    return Group(head, values, procs, log, KEYS)
+    body = Table.grid(padding=(0, 2))
+    body.add_row(values, Group(procs, log))
+    return Group(head, body, KEYS)
 
 
 def _describe(entry: dict[str, Any]) -> str:
@@ -146,6 +152,6 @@ def run_tui(console: Console, cfg: dict[str, Any], stop: Callable[[], bool],
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
     if capture:
-        text = RichConsole(record=True, width=100, file=open(os.devnull, "w"))  # noqa: SIM115
+        text = RichConsole(record=True, width=160, file=open(os.devnull, "w"))  # noqa: SIM115
         text.print(screen(op))
         Path(capture).write_text(text.export_text())

@@ -1,0 +1,77 @@
+"""``hil console`` in a pseudo-terminal: keys reach the rig, the screen shows live values."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+import pexpect
+import pytest
+
+from tests.conftest import REPO, start_hil, stop
+from tests.emulator.test_emulator_bus import read_truth
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def pump(console: pexpect.spawn, seconds: float) -> None:
+    """Keep reading the console's screen output for ``seconds`` (a full pty would block it)."""
+    console.expect([pexpect.TIMEOUT, pexpect.EOF], timeout=seconds)
+
+
+def wait_for_payload(console: pexpect.spawn, truth_csv, payload_kg: float,
+                     timeout_s: float) -> None:
+    """Until the emulator's ground truth shows ``payload_kg`` (its trace is flushed often)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        lines = truth_csv.read_text().splitlines()
+        if len(lines) > 1 and lines[-1].split(",")[9] == str(payload_kg):
+            return
+        pump(console, 0.5)
+    pytest.fail(f"the payload fault never reached the emulator within {timeout_s} s")
+
+
+def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(port, tmp_path):
+    link = ["--set", f"link.endpoint=tcp/127.0.0.1:{port}"]
+    procs = [start_hil("gateway", "--quiet", "--summary", str(tmp_path / "gateway.json"), *link,
+                       port=port, log=tmp_path / "gateway.log"),
+             start_hil("emulator", "--quiet", "--zenoh", "--trace", str(tmp_path / "truth.csv"),
+                       *link, port=port, log=tmp_path / "emulator.log")]
+    time.sleep(3)
+    procs.append(start_hil("controller", "--quiet", "--trace", str(tmp_path / "ctl.csv"), *link,
+                           port=port, log=tmp_path / "controller.log"))
+    capture = tmp_path / "console-screen.txt"
+    try:
+        time.sleep(4)
+        console = pexpect.spawn(sys.executable, ["-m", "rig.cli.main", "console", "--capture",
+                                                 str(capture), "--set", f"bus.port={port}", *link],
+                                cwd=str(REPO), dimensions=(50, 160), encoding="utf-8",
+                                timeout=30)
+        console.expect("controller telemetry")
+        console.send("k")
+        pump(console, 3)
+        console.send("p")
+        console.send("d")
+        wait_for_payload(console, tmp_path / "truth.csv", 0.08, timeout_s=30)
+        pump(console, 4)
+        console.send("q")
+        console.expect(pexpect.EOF, timeout=20)
+    finally:
+        for proc in reversed(procs):
+            stop(proc)
+    screen = capture.read_text()
+    print(screen)
+    assert "tip reference r = +0.100 rad" in screen
+    assert "payload 0.08 kg" in screen and "forward delay 0.56 s" in screen
+    assert "controller" in screen and "alive" in screen and "ENABLED" in screen
+    assert "applied by the emulator" in screen and "applied by the gateway" in screen
+    omega_row = next(line for line in screen.splitlines() if "ω̂" in line)
+    assert "rad/s" in omega_row, omega_row
+    truth = read_truth(tmp_path / "truth.csv")
+    assert np.isclose(truth["payload_kg"][-1], 0.08)
+    ctl = read_truth(tmp_path / "ctl.csv")
+    assert np.isclose(ctl["reference_rad"][-1], 0.1)
+    gateway = json.loads((tmp_path / "gateway.json").read_text())
+    assert gateway["link"]["forward_delay_s"] == pytest.approx(0.56)
