@@ -27,6 +27,7 @@ from protocol.link import (
     FaultAck,
     FaultCommand,
     LinkKeys,
+    direct_callback,
     fault_target,
     session_config,
 )
@@ -68,7 +69,7 @@ class FaultListener:
         """Stop acknowledging, undeclare and close the session."""
         self._closed = True
         self._acks.put(None)
-        self._thread.join(2.0)
+        self._thread.join(1.0)
 
     # -- listener thread --------------------------------------------------------------------------
 
@@ -87,7 +88,8 @@ class FaultListener:
             self.log(f"emulator: no Zenoh fault listener: {str(err).split(' at /')[0]}")
             return
         publisher = session.declare_publisher(self.keys.fault_ack)
-        entities = [publisher, session.declare_subscriber(self.keys.fault(), self._on_command),
+        entities = [publisher, session.declare_subscriber(self.keys.fault(),
+                                               direct_callback(self._on_command)),
                     session.liveliness().declare_token(self.keys.alive("emulator"))]
         try:
             while not self._closed:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import queue
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,7 +66,8 @@ class EmulatorNode:
         self.truth = TruthWriter(trace_path) if trace_path else None
         self.on_second = on_second
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
-        self._pending: dict[str, float] | None = None
+        self._commands: deque[tuple[float, dict[str, float]]] = deque()
+        self._wall_minus_clock = 0.0
         self._next_frames: list[tuple[str, can.Message]] = []
         self._stop = False
         self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
@@ -91,6 +92,7 @@ class EmulatorNode:
         second = ticks(1.0)
         self._prepare_sensor_frames(0)
         self.clock.start()
+        self._wall_minus_clock = time.time() - time.perf_counter()
         try:
             while not self._stop:
                 tick = self.clock.wait(self._receive)
@@ -166,8 +168,8 @@ class EmulatorNode:
         now = tick * TS_S
         self._apply_faults(now)
         theta_m = self.plant.theta_m
-        if self._pending is not None:
-            cmd, self._pending = self._pending, None
+        cmd = self._newest_command(tick)
+        if cmd is not None:
             self.drive.command(now, cmd["ThetaMRef"], bool(cmd["Enable"]),
                                bool(cmd["FaultReset"]), theta_m)
         set_point = self.drive.tick(now, theta_m)
@@ -200,6 +202,15 @@ class EmulatorNode:
 
     # -- between ticks ----------------------------------------------------------------------------
 
+    def _newest_command(self, tick: int) -> dict[str, float] | None:
+        """The newest valid DRIVE_CMD that had arrived by this tick's deadline (by its receive
+        timestamp), so a stall of this process does not change which set point each tick got."""
+        deadline_wall = self.clock.deadline(tick) + self._wall_minus_clock
+        newest = None
+        while self._commands and self._commands[0][0] <= deadline_wall:
+            newest = self._commands.popleft()[1]
+        return newest
+
     def _receive(self, timeout_s: float) -> None:
         frame = self.bus.recv(timeout_s)
         while frame is not None:
@@ -211,4 +222,4 @@ class EmulatorNode:
             return
         checked = self.checker.check(frame)
         if checked.accepted and frame.arbitration_id == self._drive_cmd_id:
-            self._pending = checked.signals
+            self._commands.append((frame.timestamp, checked.signals))
