@@ -27,7 +27,7 @@ from protocol.link import FaultCommand, LinkKeys, session_config
 from rig.faults import send_fault
 from tests.conftest import REPO, start_hil, stop
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 FORWARD_DELAY_S = 0.46  # hil.toml link.forward_delay_s
 RATE_HZ = 500
@@ -286,7 +286,7 @@ def test_link_cut_trips_the_drive_watchdog_and_faults_reach_their_owners(port, t
             console.shutdown()
     finally:
         assert stop(gateway) == 0
-        stop(emulator)
+        assert stop(emulator) == 0
     print(f"\nattempts (fault seen after the cut [s], state before, fault code): {attempts}")
     delay_s, state_before, code = attempts[-1]
     assert state_before == ENABLED and code == WATCHDOG
