@@ -14,9 +14,9 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-## main job: a HIL run of the default scenario (for now: the emulator on the bus for 5 s)
+## main job: a HIL run of the default scenario, writing runs/paper-nominal-<time>/report.html
 run: $(STAMP)
-	$(HIL) emulator --duration 5
+	$(HIL) run paper-nominal
 
 ## the test suite (what CI runs)
 test: $(STAMP)
@@ -28,6 +28,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(HIL) bench clock
+	$(PY) benchmarks/estimators.py
+	$(PY) benchmarks/link.py
 
 clean:
 	rm -rf $(VENV) runs
