@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 HIL    := $(VENV)/bin/hil
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup run test lint bench clean
+.PHONY: setup run test test-hil lint bench clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -18,10 +18,14 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(HIL) run paper-nominal
 
-## the test suite (what CI runs)
+## the test suite (what CI runs); the HIL regression scenarios are `make test-hil`
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not hil"
+
+## the HIL regression suite alone: every scenario over the real bus and link in real time
+test-hil: $(STAMP)
+	$(PY) -m pytest -q -m hil
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

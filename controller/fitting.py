@@ -20,9 +20,9 @@ SWITCH_INTERVAL_S = 0.0005
 class FitRunner:
     """Runs ``supervisor``'s delay fits in one worker thread, one at a time."""
 
-    def __init__(self, supervisor: Any) -> None:
+    def __init__(self, supervisor: Any, offload: bool = True) -> None:
         self.supervisor = supervisor
-        self.offloaded = hasattr(supervisor, "take_fit_job")
+        self.offloaded = offload
         supervisor.inline_fit = not self.offloaded
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="delay-fit")

@@ -50,7 +50,7 @@ class ControllerNode:
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.commander = DriveCommander()
-        self.fits = FitRunner(core.supervisor)
+        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_in_thread"])
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
         self._pending: dict[int, dict[str, float]] = {}

@@ -59,11 +59,22 @@ RULES: dict[str, tuple[type, Any]] = {
     "link.seed": (int, NONNEG),
     "link.connect_timeout_s": (float, (0.01, 600.0)),
     "link.ack_timeout_s": (float, (0.01, 600.0)),
+    "link.security.mode": (str, ("auto", "off", "tls-password", "mtls")),
+    "link.security.ca_file": (str, None),
+    "link.security.listen_cert_file": (str, None),
+    "link.security.listen_key_file": (str, None),
+    "link.security.connect_cert_file": (str, None),
+    "link.security.connect_key_file": (str, None),
+    "link.security.user": (str, None),
+    "link.security.password": (str, None),
+    "link.security.dictionary_file": (str, None),
+    "link.security.console_identity": (str, "nonempty"),
     "gateway.spin_s": (float, (0.0, 0.002)),
     "gateway.realtime_priority": (int, (0, 99)),
     "estimator.delay_method": (str, ("exact", "pade")),
     "estimator.tau_max_s": (float, (0.01, 5.0)),
     "estimator.fit_every_ticks": (int, (1, 1000)),
+    "estimator.fit_in_thread": (bool, None),
     "estimator.cond_max": (float, POS),
     "estimator.onset_threshold_lsb": (float, (0.5, 1000.0)),
     "estimator.frequency_start": (str, ("onset", "start")),
@@ -113,10 +124,14 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.error_fit_reference_ratio": (float, (1.0, 1000.0)),
     "supervisor.error_provisional_kd_factor": (float, FRACTION),
 }
+PATH_KEYS = tuple(k for k in RULES if k.startswith("link.security.") and k.endswith("_file"))
+"""File paths: relative ones are taken from the config file's folder (from the working
+directory when given with --set); an empty one means unset."""
 
 
 def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict[str, Any]:
-    """Parse ``path``, apply ``KEY=VALUE`` overrides, validate every key; returns a nested dict."""
+    """Parse ``path``, apply ``KEY=VALUE`` overrides, validate every key; returns a nested dict
+    (PATH_KEYS made absolute)."""
     path = Path(path)
     source = path.name
     try:
@@ -127,10 +142,23 @@ def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict
         raise ConfigError(source, "(file)", str(path), rule) from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(source, "(file)", str(path), f"not valid TOML: {err}") from None
+    _resolve_paths(data, path.resolve().parent)
     for item in overrides:
         apply_override(data, item)
     validate(data, source)
+    _resolve_paths(data, Path.cwd())
     return data
+
+
+def _resolve_paths(data: dict[str, Any], base: Path) -> None:
+    """Make the relative, non-empty string values of PATH_KEYS absolute against ``base``."""
+    for key in PATH_KEYS:
+        *sections, leaf = key.split(".")
+        node: Any = data
+        for name in sections:
+            node = node.get(name) if isinstance(node, dict) else None
+        if isinstance(node, dict) and isinstance(node.get(leaf), str) and node[leaf].strip():
+            node[leaf] = str((base / Path(node[leaf]).expanduser()).resolve())
 
 
 def apply_override(data: dict[str, Any], item: str) -> None:
