@@ -31,6 +31,7 @@ from protocol.link import (
     fault_target,
     session_config,
 )
+from protocol.security import LinkSecurity
 
 BY = "emulator"
 
@@ -50,8 +51,9 @@ class FaultListener:
     """Feeds faults from Zenoh into ``node`` and acknowledges them."""
 
     def __init__(self, node: EmulatorNode, rig: str, endpoints: list[str],
-                 log: Callable[[str], None] = print) -> None:
+                 log: Callable[[str], None] = print, security: LinkSecurity | None = None) -> None:
         self.node, self.keys, self.endpoints, self.log = node, LinkKeys(rig), endpoints, log
+        self.security = security
         self._pending: deque[tuple[Fault, str]] = deque()
         self._lock = threading.Lock()
         self._acks: queue.SimpleQueue[FaultAck | None] = queue.SimpleQueue()
@@ -83,8 +85,8 @@ class FaultListener:
                 pass
         try:
             session = zenoh.open(session_config(self.endpoints, listen=False,
-                                                connect_timeout_s=None))
-        except zenoh.ZError as err:
+                                                connect_timeout_s=None, security=self.security))
+        except (zenoh.ZError, ValueError) as err:  # ValueError: a SecurityError
             self.log(f"emulator: no Zenoh fault listener: {str(err).split(' at /')[0]}")
             return
         publisher = session.declare_publisher(self.keys.fault_ack)

@@ -17,9 +17,9 @@ Zenoh client of it, so the gateway routes between them.
 from __future__ import annotations
 
 import json
-import os
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
@@ -31,11 +31,13 @@ from protocol.frames import database
 if TYPE_CHECKING:
     import zenoh
 
+    from protocol.security import LinkSecurity
+
 PREFIX = "hil"
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR = 1, 2, 4
 EMULATOR_NODES = frozenset({"RIG_CLOCK", "ENCODER", "GAUGE_AMP", "DRIVE"})
 
-# fault kind -> (who applies it, unit of its value)
+# fault kind -> unit of its value (corrupt: a frame count)
 LINK_FAULTS = {"delay": "s", "return-delay": "s", "link-cut": "s", "jitter": "s", "loss": ""}
 PLANT_FAULTS = {"payload": "kg", "gauge-offset": "N·m", "gauge-drift": "N·m/s",
                 "gauge-noise": "N·m"}
@@ -298,7 +300,8 @@ class FaultAck:
 
 def fault_target(kind: str, frame_id: int | None = None) -> str:
     """Who applies fault ``kind``: ``gateway`` (link faults, corrupting frames it carries) or
-    ``emulator`` (plant and sensor faults, corrupting frames the emulated devices send)."""
+    ``emulator`` (plant and sensor faults, corrupting frames the emulated devices send).
+    Raises ValueError for an unknown kind, KeyError for a frame id not in the DBC."""
     if kind in LINK_FAULTS:
         return "gateway"
     if kind in PLANT_FAULTS:
@@ -326,12 +329,20 @@ def split_endpoints(endpoints: str | list[str] | tuple[str, ...]) -> list[str]:
 
 
 def session_config(endpoints: list[str], listen: bool,
-                   connect_timeout_s: float | None = 5.0) -> zenoh.Config:
+                   connect_timeout_s: float | None = 5.0,
+                   security: LinkSecurity | None = None) -> zenoh.Config:
     """A Zenoh config: ``listen`` -> a peer listening on ``endpoints`` (the gateway); otherwise
-    a client connecting to them, waiting up to ``connect_timeout_s`` [s] (None: for ever)."""
+    a client connecting to them, waiting up to ``connect_timeout_s`` [s] (None: for ever).
+    ``security`` (protocol.security, from ``[link.security]``) switches ``tcp/`` endpoints to
+    ``tls/`` and adds TLS, authentication and, on the gateway, the access-control list; it
+    raises SecurityError when a file it needs is missing."""
     import zenoh
 
+    if security is not None:
+        endpoints = security.endpoints(endpoints)
     cfg = zenoh.Config()
+    if security is not None:
+        security.apply(cfg, listen)
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
     if listen:
@@ -348,6 +359,13 @@ def session_config(endpoints: list[str], listen: bool,
     return cfg
 
 
-def endpoint_from_env(default: str | None = None) -> str | None:
-    """``$HIL_LINK_ENDPOINT`` if set, else ``default``."""
-    return os.environ.get(ENDPOINT_ENV) or default
+def direct_callback(fn: Callable[[Any], None]) -> Any:
+    """A Zenoh handler running ``fn`` on Zenoh's receiving thread rather than on a Python
+    thread of its own: one hand-over less per sample, and no non-daemon thread that keeps the
+    interpreter from exiting when a session is left open."""
+    import zenoh
+
+    try:
+        return zenoh.handlers.Callback(fn, indirect=False)
+    except TypeError:  # a zenoh without the (unstable) option
+        return fn

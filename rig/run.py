@@ -22,6 +22,7 @@ import can
 
 from protocol.bus import open_bus
 from protocol.link import LinkKeys, session_config, split_endpoints
+from protocol.security import LinkSecurity
 from rig.faults import wait_alive
 from rig.scenario import Scenario, _toml
 
@@ -71,7 +72,8 @@ class Orchestrator:
 
         recorder = BusRecorder(self.cfg["bus"], self.folder / "bus.log")
         session = zenoh.open(session_config(split_endpoints(self.cfg["link"]["endpoint"]),
-                                            listen=False, connect_timeout_s=START_TIMEOUT_S)) \
+                                            listen=False, connect_timeout_s=START_TIMEOUT_S,
+                                            security=LinkSecurity.from_config(self.cfg))) \
             if self._start_rig() else None
         try:
             if session is not None and self._ready(session):

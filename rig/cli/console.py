@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.link import LinkKeys, session_config, split_endpoints
+from protocol.security import LinkSecurity
 from rig import config, scenario
 from rig.console import Console, play, write_log
 
@@ -31,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
     try:
         session = zenoh.open(session_config(split_endpoints(cfg["link"]["endpoint"]),
-                                            listen=False))
+                                            listen=False, security=LinkSecurity.from_config(cfg)))
     except zenoh.ZError as err:
         print(f"error: console: cannot reach the rig at {cfg['link']['endpoint']}: {err}",
               file=sys.stderr)

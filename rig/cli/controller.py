@@ -22,6 +22,7 @@ from controller.node import ControllerNode
 from protocol.bus import open_bus
 from protocol.link import LinkKeys, session_config, split_endpoints
 from protocol.operator import decode_ref, encode_telemetry
+from protocol.security import LinkSecurity
 from rig import config
 
 
@@ -62,7 +63,8 @@ def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
     if site == "rig":
         return open_bus(cfg["bus"])
     return can.Bus(interface="zenoh", channel=f"hil/{cfg['rig']['name']}",
-                   endpoint=cfg["link"]["endpoint"], alive="controller")
+                   endpoint=cfg["link"]["endpoint"], alive="controller",
+                   security=LinkSecurity.from_config(cfg))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         bus = open_controller_bus(cfg, args.site)
         session = zenoh.open(session_config(split_endpoints(cfg["link"]["endpoint"]),
-                                            listen=False))
+                                            listen=False, security=LinkSecurity.from_config(cfg)))
     except (can.CanError, zenoh.ZError) as err:
         print(f"error: controller: cannot reach the rig: {err}", file=sys.stderr)
         return 1

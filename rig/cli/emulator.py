@@ -42,9 +42,10 @@ def run(args: argparse.Namespace) -> int:
     if args.zenoh:
         from emulator.faults import FaultListener
         from protocol.link import split_endpoints
+        from protocol.security import LinkSecurity
 
-        faults = FaultListener(node, cfg["rig"]["name"],
-                               split_endpoints(cfg["link"]["endpoint"])).start()
+        faults = FaultListener(node, cfg["rig"]["name"], split_endpoints(cfg["link"]["endpoint"]),
+                               security=LinkSecurity.from_config(cfg)).start()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: node.stop())
     if not args.quiet:

@@ -12,6 +12,7 @@ import sys
 from typing import Any
 
 from protocol.link import FAULT_KINDS, LinkKeys, session_config, split_endpoints
+from protocol.security import LinkSecurity
 from rig import config
 from rig.faults import FaultTimeout, FaultValueError, describe, parse_fault, send_fault
 
@@ -43,9 +44,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --timeout = {timeout_s:g}: must be > 0", file=sys.stderr)
         return 2
     endpoints = split_endpoints(cfg["link"]["endpoint"])
+    security = LinkSecurity.from_config(cfg)
     try:
         session = zenoh.open(session_config(endpoints, listen=False,
-                                            connect_timeout_s=cfg["link"]["connect_timeout_s"]))
+                                            connect_timeout_s=cfg["link"]["connect_timeout_s"],
+                                            security=security))
     except zenoh.ZError as err:
         print(f"error: fault {cmd.kind}: no rig gateway reachable at {','.join(endpoints)} "
               f"within {cfg['link']['connect_timeout_s']:g} s ({str(err).split(' at /')[0]})",
@@ -54,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         ack = send_fault(session, LinkKeys(cfg["rig"]["name"]), cmd, timeout_s)
     except FaultTimeout as err:
-        print(f"error: {err}", file=sys.stderr)
+        acl = (f"; security {security.mode}: only the identity '{security.console_identity}' "
+               "may send faults" if security.on else "")
+        print(f"error: {err}{acl}", file=sys.stderr)
         return 1
     finally:
         session.close()

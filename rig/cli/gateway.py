@@ -13,8 +13,10 @@ from typing import Any
 from emulator.clock import tune_for_realtime
 from protocol.bus import open_bus
 from protocol.link import session_config, split_endpoints
+from protocol.security import LinkSecurity
 from rig import config
 from rig.gateway import Gateway, timing_stats_us
+from rig.security_log import RefusalLog
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -29,10 +31,11 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def log(text: str) -> None:
-    """One log line with the wall-clock time."""
+    """One log line with the wall-clock time (one write: threads may log at the same time)."""
     now = time.time()
-    print(f"{time.strftime('%H:%M:%S', time.localtime(now))}.{int(now % 1 * 1000):03d} {text}",
-          flush=True)
+    sys.stdout.write(f"{time.strftime('%H:%M:%S', time.localtime(now))}."
+                     f"{int(now % 1 * 1000):03d} {text}\n")
+    sys.stdout.flush()
 
 
 class LiveLine:
@@ -61,13 +64,20 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration <= 0:
         print(f"error: --duration = {args.duration}: must be > 0", file=sys.stderr)
         return 2
-    endpoints = split_endpoints(cfg["link"]["endpoint"])
+    security = LinkSecurity.from_config(cfg)
+    endpoints = security.endpoints(split_endpoints(cfg["link"]["endpoint"]))
+    zenoh_cfg = session_config(endpoints, listen=True, security=security)
+    refusals = RefusalLog(security, log).start() if security.on else None
     try:
-        session = zenoh.open(session_config(endpoints, listen=True))
+        session = zenoh.open(zenoh_cfg)
     except zenoh.ZError as err:
+        if refusals:
+            refusals.close()
         print(f"error: gateway: cannot listen on {','.join(endpoints)}: "
               f"{str(err).split(' at /')[0]}", file=sys.stderr)
         return 1
+    if refusals:
+        refusals.watch(session)
     bus = open_bus(cfg["bus"])
     gateway = Gateway(cfg, bus, session, log=log, on_second=None if args.quiet else LiveLine())
     try:
@@ -79,11 +89,15 @@ def run(args: argparse.Namespace) -> int:
         log(f"gateway hil/{cfg['rig']['name']} on {','.join(endpoints)} <-> {bus_cfg['interface']} "
             f"{bus_cfg['channel']}:{bus_cfg['port']}; forward {link['forward_delay_s']:g} s, "
             f"return {link['return_delay_s']:g} s ({', '.join(tuned) or 'default scheduling'})")
+        log(f"gateway: {security.describe(listen=True)}")
         gateway.run(args.duration)
     finally:
         session.close()
         bus.shutdown()
         snapshot = gateway.snapshot()
+        if refusals:
+            refusals.close()
+            snapshot["security"] = {"mode": security.mode, **refusals.counts}
         if args.summary:
             Path(args.summary).write_text(json.dumps(snapshot, indent=1))
     if not args.quiet:

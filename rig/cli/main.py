@@ -9,6 +9,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from protocol.security import SecurityError
 from rig.cli import (
     bench,
     console,
@@ -18,12 +19,14 @@ from rig.cli import (
     fault,
     gateway,
     identify,
+    keys,
     run,
     sim,
 )
 from rig.errors import ConfigError
 
-SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench)
+SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench,
+               keys)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,7 +47,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except ConfigError as err:
+    except (ConfigError, SecurityError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -36,6 +36,7 @@ from protocol.link import (
     session_config,
     split_endpoints,
 )
+from protocol.security import LinkSecurity, SecurityError
 from rig.errors import ConfigError
 
 CONFIG_ENV = "HIL_CONFIG"
@@ -60,6 +61,7 @@ class ZenohBus(can.BusABC):
                  side: str = "console", config: str | None = None,
                  connect_timeout_s: float | None = None, timestamps: str = "arrival",
                  receive_own_messages: bool = False, alive: str | None = None,
+                 security: LinkSecurity | None = None,
                  can_filters: can.typechecking.CanFilters | None = None, **kwargs: Any) -> None:
         """Open a Zenoh session to the rig.
 
@@ -74,6 +76,8 @@ class ZenohBus(can.BusABC):
         :param timestamps: ``arrival`` or ``source`` (see the module docstring).
         :param receive_own_messages: also receive the frames this bus sends.
         :param alive: declare the liveliness token ``hil/<rig>/alive/<alive>``.
+        :param security: TLS and credentials of the link (default from hil.toml
+            ``[link.security]`` when a hil.toml is read, else off).
         """
         if side not in SIDES:
             raise ValueError(f"side = {side!r}: must be one of {', '.join(SIDES)}")
@@ -93,6 +97,14 @@ class ZenohBus(can.BusABC):
             self.endpoints = split_endpoints(endpoint or cfg["link"]["endpoint"])  # type: ignore
         except ValueError as err:
             raise can.CanInitializationError(f"zenoh: {err}") from None
+        try:
+            if security is None and cfg is not None:
+                security = LinkSecurity.from_config(cfg, self.endpoints)
+            if security is not None:
+                self.endpoints = security.endpoints(self.endpoints)
+        except SecurityError as err:
+            raise can.CanInitializationError(f"zenoh: {err}") from None
+        self.security = security
         if channel is None:
             if cfg is None:
                 raise can.CanInitializationError("zenoh: no channel (pass channel='hil/<rig>')")
@@ -148,7 +160,10 @@ class ZenohBus(can.BusABC):
 
         listen = self.side == "rig"
         try:
-            return zenoh.open(session_config(self.endpoints, listen, connect_timeout_s))
+            return zenoh.open(session_config(self.endpoints, listen, connect_timeout_s,
+                                             security=self.security))
+        except SecurityError as err:
+            raise can.CanInitializationError(f"zenoh: {err}") from None
         except zenoh.ZError as err:
             what = "cannot listen on" if listen else "no rig gateway reachable at"
             within = "" if listen else f" within {connect_timeout_s:g} s"
