@@ -113,6 +113,7 @@ class ControllerCore:
             "tau_ratio": float(sup.tau_ratio),
             "identifying": sup.identifying,
             "safe_mode": sup.safe,
+            "provisional_model": sup.provisional,  # τ* from stored samples, Kd reduced (safe)
             "onset_threshold_rad": sup.onset_threshold_rad,
             "restarts": sup.restarts,
             "locks": len(sup.lock_events),

@@ -36,6 +36,7 @@ _CONFIG_KEYS = {
     "onset_threshold_lsb": "estimator.onset_threshold_lsb",
     "frequency_start": "estimator.frequency_start",
     "input_hold": "estimator.input_hold",
+    "oe_max_rel_residual": "estimator.oe_max_rel_residual",
     "mu0_s": "smith.mu0_s",
     "encoder_lsb_rad": "encoder.lsb_rad",
 }
@@ -67,6 +68,7 @@ class IdentifySettings:
     onset_threshold_lsb: float
     frequency_start: str
     input_hold: str
+    oe_max_rel_residual: float
     mu0_s: float
     encoder_lsb_rad: float
     omega_sentinel: SentinelSettings
@@ -162,6 +164,7 @@ def identify(
         s.delay_method, s.ts_s, s.onset_threshold_rad, tau_max=s.tau_max_s, mu0=s.mu0_s,
         cond_max=s.cond_max, input_hold=s.input_hold,
         noise_std_rad=s.encoder_lsb_rad / math.sqrt(12.0),
+        max_rel_residual=s.oe_max_rel_residual,
     )
     freq = FrequencyEstimator(s.ts_s, s.cond_max)
     sent_w = s.omega_sentinel.build()

@@ -26,17 +26,34 @@ encoder θm [rad], the gauge Γ̂ [N·m] and the motor set point θm* = u [rad] 
   w* and high-passed to remove −χ/k̂ (:class:`ErrorDetector`); its mean square over
   ``error_window_s`` is compared with ``error_threshold_rad``². The detector is armed when not
   identifying, ``error_holdoff_s`` after the last restart or retune. A trigger restarts estimator 2
-  at once (free of initial conditions, §4; the mismatch is the excitation). A trigger while r is
-  at rest means the loop excites itself, most likely a wrong τ* (a τ* error of 0.1 s destabilises
-  it even at rest), which the output-error fit cannot re-identify before the next rest and
-  maneuver (§3): Kd is then detuned by ``error_kd_factor`` ("safe" mode) until the next τ lock.
+  at once (free of initial conditions, §4; the mismatch is the excitation) and re-identifies τ, μ
+  at once from stored samples (exact method): the last τ_max + ``estimator.oe_history_transient_s``
+  of (θm*, θm) are kept every tick, the fit scores the samples from ``error_fit_skip_s`` after the
+  trigger on with a free offset and initial motor response (the loop's own actions excite
+  θm* → θm; a held set point or drive fault before does not matter), and its τ sentinel is fed
+  once θm has moved ``error_min_motor_excursion_rad`` peak to peak there. A maneuver in safe mode
+  keeps that fit running (or starts one from stored samples: the link may still vibrate).
+* **Safe mode**: a trigger while r is at rest means the loop excites itself, most likely a wrong τ*
+  (a delay jump; a τ* error of 0.1 s destabilises the loop at rest). With τ* wrong by ≥ 0.1 s every
+  Kd > 0 makes the link mode grow (σ = +0.2 … +1 1/s for Kd × 0.1 … 1), Kd = 0 leaves it as it is:
+  Kd is multiplied by ``error_kd_factor`` until the τ lock. At rest the motor moves ~10 mrad, so
+  its stick-slip leaves a relative residual of ~0.2 (above ``estimator.oe_max_rel_residual``, no
+  lock) and biases τ̂ by +1–2 %; fits up to ``error_fit_max_rel_residual`` that leave the model in
+  use ``error_fit_reference_ratio`` times more residual, with τ̂ below τ_max minus
+  ``estimator.oe_history_transient_s`` (not at the edge), feed a second sentinel, whose value
+  becomes a **provisional** τ* with Kd × ``error_provisional_kd_factor`` (0.5 damps the link for
+  τ* errors within ±5 %, σ ≤ −0.26 1/s). It is not a lock. Safe mode ends at the τ lock, or at
+  the ω lock after it if ŵ has not locked since the trigger (a payload change also triggers it).
 * **Retune**: at each lock the predictor gets the latest locked ŵ, k̂ (ω lock) and τ̂, μ̂ (τ lock),
   with (α, Kd) from the tuning rule at ŵ, bumplessly via ``SmithPredictor.retune``. With
   ``smith.adaptive = false`` the estimators still run (telemetry) but nothing is retuned.
-* **Fits**: the exact delay fit is O(N) (2–3 ms here). It is due every ``estimator.fit_every_ticks``
-  ticks (``wants_fit``); with ``inline_fit`` (default) :meth:`step` runs it, otherwise the caller
-  runs :meth:`run_fit` between two steps (same thread). The τ sentinel is offered the latest fit
-  result at every tick, as in :mod:`controller.identify`.
+* **Fits**: the exact delay fit is O(N) (2–10 ms here). It is due every
+  ``estimator.fit_every_ticks`` ticks (``wants_fit``); with ``inline_fit`` (default) :meth:`step`
+  runs it, otherwise the caller runs :meth:`run_fit` between two steps (same thread), or runs the
+  closure of :meth:`take_fit_job` (a snapshot) in a worker thread and gives its result to
+  :meth:`apply_fit_result` in the tick thread (:class:`controller.fitting.FitRunner`); results of
+  an identification since restarted, stopped or locked are dropped. The τ sentinel is offered
+  the latest fit result at every tick, as in :mod:`controller.identify`.
 
 Units: angles [rad], torques [N·m], ω [rad/s], times [s]; ``tick`` counts calls of :meth:`step`.
 """
@@ -44,6 +61,7 @@ Units: angles [rad], torques [N·m], ω [rad/s], times [s]; ``tick`` counts call
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -52,6 +70,7 @@ from controller.estimator_delay import (
     DelayEstimate,
     DelayEstimator,
     ExactDelayEstimator,
+    FitOutcome,
     make_delay_estimator,
 )
 from controller.estimator_frequency import FrequencyEstimator
@@ -88,6 +107,11 @@ class RestartPolicy:
     error_threshold_rad: float
     error_holdoff_s: float
     error_kd_factor: float
+    error_fit_skip_s: float
+    error_min_motor_excursion_rad: float
+    error_fit_max_rel_residual: float
+    error_fit_reference_ratio: float
+    error_provisional_kd_factor: float
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any]) -> RestartPolicy:
@@ -104,6 +128,7 @@ class SupervisorSettings:
     policy: RestartPolicy
     tuning: TuningRule
     oe_max_rel_residual: float
+    oe_history_transient_s: float
     adaptive: bool
 
     @classmethod
@@ -116,21 +141,17 @@ class SupervisorSettings:
             policy=RestartPolicy.from_config(cfg),
             tuning=TuningRule.from_config(cfg),
             oe_max_rel_residual=float(cfg["estimator"]["oe_max_rel_residual"]),
+            oe_history_transient_s=float(cfg["estimator"]["oe_history_transient_s"]),
             adaptive=bool(cfg["smith"]["adaptive"]),
         )
 
 
 def build_delay_estimator(s: IdentifySettings, max_rel_residual: float) -> DelayEstimator:
     """The delay estimator of ``s.delay_method`` (exact: with the residual gate of hil.toml)."""
-    noise = s.encoder_lsb_rad / math.sqrt(12.0)
-    if s.delay_method == "exact":
-        return ExactDelayEstimator(
-            s.ts_s, s.tau_max_s, s.mu0_s, s.onset_threshold_rad, s.input_hold,
-            max_rel_residual=max_rel_residual, noise_std_rad=noise,
-        )
     return make_delay_estimator(
         s.delay_method, s.ts_s, s.onset_threshold_rad, tau_max=s.tau_max_s, mu0=s.mu0_s,
-        cond_max=s.cond_max, input_hold=s.input_hold, noise_std_rad=noise,
+        cond_max=s.cond_max, input_hold=s.input_hold,
+        noise_std_rad=s.encoder_lsb_rad / math.sqrt(12.0), max_rel_residual=max_rel_residual,
     )
 
 
@@ -228,6 +249,7 @@ class Supervisor:
         self._delay = build_delay_estimator(ident, settings.oe_max_rel_residual)
         self._sent_w = ident.omega_sentinel.build()
         self._sent_tau = ident.tau_sentinel.build()
+        self._sent_prov = ident.tau_sentinel.build()  # provisional τ from stored samples
         self._onset_rad = ident.onset_threshold_rad
         self._fit_every = ident.fit_every_ticks
         self._freq_at_start = ident.frequency_start == "start"
@@ -244,6 +266,16 @@ class Supervisor:
         self._theta_gate = pol.min_motor_excursion_rad
         self._jitter_factor = pol.onset_jitter_factor
         self._error_restarts = pol.restart_on_error and settings.adaptive
+        # samples (θm*, θm) kept for a re-identification from stored samples after an error
+        # trigger (MATH.md §9.5): τ_max plus the transient of M before the first scored one
+        self._window_fits = isinstance(self._delay, ExactDelayEstimator)
+        self._hist_n = math.ceil((ident.tau_max_s + settings.oe_history_transient_s) / ts)
+        self._skip = round(pol.error_fit_skip_s / ts)
+        self._window_gate = pol.error_min_motor_excursion_rad
+        self._strict_rel = settings.oe_max_rel_residual
+        self._ref_ratio = pol.error_fit_reference_ratio
+        # a provisional τ̂ within the last history transient of τ_max is at the edge of the range
+        self._prov_tau_max = ident.tau_max_s - settings.oe_history_transient_s
         self._init_state()
 
     def _init_state(self) -> None:
@@ -256,6 +288,9 @@ class Supervisor:
         self.tuning_errors = 0
         self.identifying = False
         self.safe = False
+        self.provisional = False
+        self.provisional_events: list[dict[str, Any]] = []
+        self._omega_trusted = True  # ŵ locked since the last error trigger (or none yet)
         self.omega_locked = False
         self.tau_locked = False
         self.wants_fit = False
@@ -264,6 +299,8 @@ class Supervisor:
         self._start_tick = 0
         self._theta_start = 0.0
         self._d_est: DelayEstimate = DELAY_INVALID
+        self._d_rel = math.nan  # relative residual of _d_est
+        self._d_ref_rel = math.nan  # that of the model in use on the same samples
         self._r_anchor = math.nan
         self._rest_ticks = self._rest_min  # at rest since −∞ before the first tick
         self._u_rest = math.nan
@@ -274,6 +311,15 @@ class Supervisor:
         self._freq_excited = self._tau_excited = False
         self.onset_threshold_rad = self._onset_rad
         self._armed_from = self._holdoff
+        self._hist_u = [0.0] * self._hist_n
+        self._hist_theta = [0.0] * self._hist_n
+        self._hist_i = self._hist_fill = 0
+        self._window = False  # the τ identification runs on stored samples (error trigger)
+        self._win_from = 0  # its first scored tick
+        self._win_gate = self._window_gate  # its θm peak-to-peak excursion gate [rad]
+        self._win_lo, self._win_hi = math.inf, -math.inf  # θm range since then
+        self._fit_gen = 0  # identification generation: fit results of older ones are stale
+        self._durations: list[float] = []
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any], smith: Retunable, ts_s: float | None = None,
@@ -306,8 +352,13 @@ class Supervisor:
 
     @property
     def fit_durations_s(self) -> list[float]:
-        """Durations of the delay fits of the current identification [s]."""
-        return self._delay.fit_durations_s
+        """Durations of the delay fits of the current (or last) identification [s]."""
+        return self._durations
+
+    @property
+    def window_fit(self) -> bool:
+        """The τ identification in progress runs on stored samples (error trigger, §9.5)."""
+        return self._delay_on and self._window
 
     # ---------------------------------------------------------------- per tick
 
@@ -327,6 +378,12 @@ class Supervisor:
         if self.identifying:
             self._identify(theta_m_rad, gauge_nm, u_rad)
         self._theta_prev = theta_m_rad
+        i = self._hist_i
+        self._hist_u[i] = u_rad
+        self._hist_theta[i] = theta_m_rad
+        self._hist_i = i + 1 if i + 1 < self._hist_n else 0
+        if self._hist_fill < self._hist_n:
+            self._hist_fill += 1
         self.tick += 1
 
     def _track_rest(self, u: float, theta_m: float, gauge: float) -> None:
@@ -362,14 +419,21 @@ class Supervisor:
         if self._delay_on:
             self._delay.update(u, theta_m)
             if not self._tau_excited:
-                self._tau_excited = abs(theta_m - self._theta_start) > self._theta_gate
+                self._tau_excited = self._motor_excited(theta_m)
             if self._tau_excited and (self.tick - self._start_tick) % self._fit_every == 0:
                 self.wants_fit = True  # no fit before the excursion gate: it would be unused
                 if self.inline_fit:
                     self.run_fit()
-            st = self._sent_tau.update(self._d_est.tau, self._d_est.valid)
+            d = self._d_est
+            st = self._sent_tau.update(d.tau, d.valid and not self._d_rel > self._strict_rel)
             if st.converged:
-                self._lock_tau(st.value, self._d_est.mu)
+                self._lock_tau(st.value, d.mu)
+            elif self._window and self.safe and not self.provisional:
+                rejects = self._d_ref_rel >= self._ref_ratio * self._d_rel  # the model in use
+                inside = d.tau < self._prov_tau_max  # not at the edge of the searched range
+                sp = self._sent_prov.update(d.tau, d.valid and rejects and inside)
+                if sp.converged:
+                    self._set_provisional(sp.value, d.mu)
         if self._freq_on:
             est = self._freq.update(theta_m, gauge)
             if not self._freq_excited:
@@ -380,14 +444,63 @@ class Supervisor:
                     self._lock_omega(st.value, est.k)
         self._check_done()
 
+    def _motor_excited(self, theta_m: float) -> bool:
+        """τ excursion gate: |θm − rest mean| > ``min_motor_excursion_rad`` after a maneuver
+        start; for a fit from stored samples, θm peak to peak over the scored samples above
+        ``error_min_motor_excursion_rad`` (error trigger) or ``min_motor_excursion_rad``."""
+        if not self._window:
+            return abs(theta_m - self._theta_start) > self._theta_gate
+        if self.tick < self._win_from:
+            return False
+        self._win_lo = min(self._win_lo, theta_m)
+        self._win_hi = max(self._win_hi, theta_m)
+        return self._win_hi - self._win_lo > self._win_gate
+
     def run_fit(self) -> DelayEstimate:
-        """Run the due delay fit (O(N)); its result is offered to the τ sentinel from the next
-        tick on (this tick too when called inside :meth:`step`). Call between two steps."""
+        """Run the due delay fit (O(N)) in this thread; its result is offered to the τ sentinel
+        from the next tick on (this tick too when called inside :meth:`step`). Call between two
+        steps."""
         self.wants_fit = False
         if not self._delay_on:
             return DELAY_INVALID
-        self._d_est = self._delay.fit()
+        self.apply_fit_result(self._fit_job()())
         return self._d_est
+
+    def take_fit_job(self) -> Callable[[], Any] | None:
+        """The due fit as a closure over a snapshot (copies) of the samples and the warm start,
+        to run in any thread, its result to be given to :meth:`apply_fit_result` (tick thread);
+        None when no fit is due. Clears ``wants_fit``."""
+        if not self.wants_fit:
+            return None
+        self.wants_fit = False
+        return self._fit_job() if self._delay_on else None
+
+    def _fit_job(self) -> Callable[[], tuple[int, Any]]:
+        """Fit job tagged with the identification generation (the Padé fit is O(1): run now)."""
+        gen = self._fit_gen
+        if isinstance(self._delay, ExactDelayEstimator):
+            job = self._delay.fit_job()
+            return lambda: (gen, job())
+        est = self._delay.fit()
+        return lambda: (gen, est)
+
+    def apply_fit_result(self, result: Any) -> None:
+        """Install a result of a :meth:`take_fit_job` closure (tick thread, between two steps) as
+        the inline fit would: offered to the τ sentinel from the next tick on. Results of an
+        identification that has since been restarted, stopped or locked are dropped."""
+        gen, outcome = result
+        if gen != self._fit_gen or not self._delay_on:
+            return
+        if isinstance(outcome, FitOutcome):
+            self._d_est = self._delay.apply(outcome)
+            self._d_rel = outcome.rel_residual
+            self._d_ref_rel = outcome.reference_rel
+            if outcome.duration_s > 0.0:
+                self._durations.append(outcome.duration_s)
+        else:
+            self._d_est = outcome
+            self._d_rel = self._d_ref_rel = math.nan
+            self._durations.extend(self._delay.fit_durations_s[-1:])
 
     def _check_done(self) -> None:
         """End identification when both estimators stopped, or on timeout."""
@@ -407,6 +520,7 @@ class Supervisor:
         self._freq_on = self._freq_pending = self._delay_on = False
         self.wants_fit = False
         self.identifying = False
+        self._fit_gen += 1
         self._delay.reset()  # free the stored samples
 
     # ---------------------------------------------------------------- restarts
@@ -428,46 +542,105 @@ class Supervisor:
         self._freq_pending = True
         self._freq_on = self._freq_at_start
         if tau_too:
-            self._sent_tau.reset()
-            self.tau_locked = False
-            self._d_est = DELAY_INVALID
-            self._delay.fit_durations_s.clear()
-            if isinstance(self._delay, ExactDelayEstimator):
-                self._delay.reset(mu0=float(self.smith.params.mu_s))
-            else:
-                self._delay.reset()
-            self._delay_on = True
-            self._tau_excited = False
-            self._delay.onset_threshold_rad = self.onset_threshold_rad
+            self._reset_tau()
             self._delay.update(self._u_rest, self._theta_prev)  # sample of tick − 1: the rest
         self._armed_from = self.tick + self._holdoff
 
+    def _reset_tau(self) -> None:
+        """Reset the delay estimator (μ0 = μ* in use) and the τ sentinel; start the τ side."""
+        self._sent_tau.reset()
+        self._sent_prov.reset()
+        self.tau_locked = False
+        self._d_est = DELAY_INVALID
+        self._d_rel = self._d_ref_rel = math.nan
+        self._durations = []
+        self._fit_gen += 1
+        self.wants_fit = False
+        if isinstance(self._delay, ExactDelayEstimator):
+            self._delay.reset(mu0=float(self.smith.params.mu_s))
+        else:
+            self._delay.reset()
+        self._delay.onset_threshold_rad = self.onset_threshold_rad
+        self._delay_on = True
+        self._tau_excited = False
+        self._window = False
+
+    def _history(self) -> tuple[list[float], list[float]]:
+        """The stored (θm*, θm) of the last ticks, oldest first (up to tick − 1)."""
+        n, i = self._hist_fill, self._hist_i
+        if n < self._hist_n:
+            return self._hist_u[:n], self._hist_theta[:n]
+        return self._hist_u[i:] + self._hist_u[:i], self._hist_theta[i:] + self._hist_theta[:i]
+
     def _restart_maneuver(self) -> None:
-        """New operator maneuver after a rest: restart both estimators."""
-        self._begin("maneuver", tau_too=True)
+        """New operator maneuver after a rest: restart both estimators. In safe mode the link
+        may still vibrate (the motor is not at rest): a delay fit from stored samples still
+        running since the error trigger goes on (the maneuver adds excitation), else one starts,
+        scored from the maneuver start."""
+        keep = self.safe and self._delay_on and self._window
+        self._begin("maneuver", tau_too=not keep)
+        if not keep and self.safe and self._window_fits and self._hist_fill:
+            self._start_from_history(0, self._theta_gate)
+
+    def _start_from_history(self, skip: int, gate: float) -> None:
+        """(Re)start the delay fit from the stored samples (§9.5), scored from ``skip`` ticks
+        after this one, its τ sentinel fed once θm has moved ``gate`` [rad] peak to peak there."""
+        self._reset_tau()
+        ref, meas = self._history()
+        assert isinstance(self._delay, ExactDelayEstimator)
+        p = self.smith.params
+        self._delay.start_from_history(ref, meas, len(ref) + skip,
+                                       self.settings.policy.error_fit_max_rel_residual,
+                                       (float(p.tau_s), float(p.mu_s)))
+        self._delay.onset_threshold_rad = self._onset_rad  # the rest jitter may have the kick
+        self._window = True
+        self._win_from = self.tick + skip
+        self._win_gate = gate
+        self._win_lo, self._win_hi = math.inf, -math.inf
 
     def _restart_error(self) -> None:
-        """The prediction error says the plant changed: restart estimator 2 now (the mismatch is
-        the excitation). If r is at rest, the loop is exciting itself: τ* may be wrong and cannot
-        be re-identified before the next maneuver (MATH.md §3), so Kd is detuned by
-        ``error_kd_factor`` until the next τ lock."""
+        """The prediction error says the plant changed (MATH.md §9.5): restart estimator 2 now
+        (the mismatch is the excitation) and re-identify τ, μ from stored samples (the loop's own
+        actions excite θm* → θm; scored from ``error_fit_skip_s`` after the trigger, with the
+        input history before). If r is at rest, the loop is exciting itself, most likely a wrong
+        τ*: Kd is then detuned by ``error_kd_factor`` (with τ* wrong by ≥ 0.1 s any Kd > 0 makes
+        the link mode grow, Kd = 0 leaves it as it is) until a provisional τ*
+        (:meth:`_set_provisional`) or the τ lock."""
         at_rest = self._rest_ticks >= self._rest_min
+        self._omega_trusted = False
         self._begin("error", tau_too=False)
-        self._delay_on = False
         self.onset_tick = self.tick
         self._freq_on = self._freq_excited = True
+        if self._window_fits and self._hist_fill:
+            self._start_from_history(self._skip, self._window_gate)
+        else:
+            self._delay_on = False
         if at_rest:
             self.safe = True
             self._retune()
 
     # ---------------------------------------------------------------- locks and retune
 
+    def _set_provisional(self, tau: float, mu: float) -> None:
+        """Safe mode after an error trigger at rest: the stored-sample fits agree on a τ̂ that
+        explains θm (relative residual ≤ ``error_fit_max_rel_residual``) but not well enough for
+        a lock (the motor's stick-slip at the ~10 mrad of motion at rest biases τ̂ by +1–2 %).
+        The predictor gets it with Kd × ``error_provisional_kd_factor`` (0.5 damps the link for
+        τ* errors within ±5 %), so the link is damped until the τ lock; not a lock."""
+        self.provisional = True  # before the retune: it sets the Kd factor
+        ev = {"tick": self.tick, "tau": tau, "mu": mu, "onset_tick": self.onset_tick}
+        ev["applied"] = self.provisional = self._retune(tau=tau, mu=mu)
+        _append(self.provisional_events, ev)
+
     def _lock_tau(self, tau: float, mu: float) -> None:
         self.tau_locked = True
         self._delay_on = False
         self.wants_fit = False
+        self._fit_gen += 1
         self._delay.reset()
-        self.safe = False
+        # safe mode ends once the model is trusted again: ŵ too, if not locked since the trigger
+        self.safe = self.safe and not self._omega_trusted
+        self.provisional = self.provisional and self.safe
         ev = {"kind": "tau", "tick": self.tick, "value": tau, "mu": mu,
               "onset_tick": self.onset_tick}
         ev["applied"] = self._retune(tau=tau, mu=mu)
@@ -475,7 +648,10 @@ class Supervisor:
 
     def _lock_omega(self, omega: float, k: float) -> None:
         self.omega_locked = True
+        self._omega_trusted = True
         self._freq_on = self._freq_pending = False
+        if self.tau_locked:  # τ locked since the restart, safe mode waited for ŵ
+            self.safe = self.provisional = False
         ev = {"kind": "omega", "tick": self.tick, "value": omega, "k": k,
               "onset_tick": self.onset_tick}
         ev["applied"] = self._retune(omega=omega, k=k)
@@ -497,7 +673,8 @@ class Supervisor:
             self.tuning_errors += 1
             alpha, kd = p.alpha, p.kd
         if self.safe:
-            kd *= self.settings.policy.error_kd_factor
+            pol = self.settings.policy
+            kd *= pol.error_provisional_kd_factor if self.provisional else pol.error_kd_factor
         try:
             self.smith.retune(omega, tau, mu, kd, alpha, k=k)
         except ValueError:  # out of the predictor's range (e.g. τ̂ > max_delay_s): keep the model

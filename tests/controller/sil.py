@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -102,14 +103,21 @@ class Run:
 
 
 def simulate(cfg: dict[str, Any], sc: Scenario, timed: bool = False,
-             inline_fit: bool = True) -> Run:
+             inline_fit: bool = True, fit_latency_ticks: int | None = None,
+             on_tick: Callable[[int, ControllerCore], None] | None = None) -> Run:
     """Run the closed loop of the module docstring for ``sc.t_end_s`` seconds; with
-    ``inline_fit=False`` the due delay fits are run between two steps, as a bus process would."""
+    ``inline_fit=False`` the due delay fits are run between two steps (same thread). With
+    ``fit_latency_ticks`` = L they go through ``take_fit_job`` / ``apply_fit_result`` as in the bus
+    process (controller.fitting): one job at a time, run and applied L ticks after it was taken
+    (so it must work on its snapshot while the live estimator moves on). ``on_tick(k, core)`` is
+    called after each step, before the fit handling."""
     plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS)
     enc = Encoder.from_config(cfg)
     gauge = GaugeAmplifier(sc.gauge_offset_nm, 0.0, sc.gauge_noise_nm,
                            cfg["gauge"]["saturation_nm"], sc.seed)
-    core = ControllerCore.from_config(cfg, TS, inline_fit=inline_fit)
+    offload = fit_latency_ticks is not None
+    core = ControllerCore.from_config(cfg, TS, inline_fit=inline_fit and not offload)
+    job: tuple[int, Callable[[], Any]] | None = None  # (apply tick, fit job)
     sup = core.supervisor
     n = int(round(sc.t_end_s / TS))
     line: deque[float] = deque([0.0] * (1 + round(sc.tau_link_s / TS)))
@@ -131,7 +139,17 @@ def simulate(cfg: dict[str, Any], sc: Scenario, timed: bool = False,
         u = core.step(r, th, g)
         if timed:
             rec["dt"][k] = clock() - t0
-        if sup.wants_fit:
+        if on_tick is not None:
+            on_tick(k, core)
+        if offload:
+            if job is not None and k >= job[0]:
+                sup.apply_fit_result(job[1]())
+                job = None
+            if job is None and sup.wants_fit:
+                taken = sup.take_fit_job()
+                if taken is not None:
+                    job = (k + int(fit_latency_ticks or 0), taken)
+        elif sup.wants_fit:
             sup.run_fit()
         line.append(u)
         rec["r"][k], rec["tip"][k], rec["th"][k], rec["u"][k] = r, plant.theta_t, th, u

@@ -130,3 +130,44 @@ def test_delay_fits_may_run_between_steps() -> None:
     assert abs(b["tau"]["tick"] - a["tau"]["tick"]) <= 2 * inline.cfg["estimator"][
         "fit_every_ticks"]
     assert b["omega"]["value"] == pytest.approx(a["omega"]["value"], rel=2e-3)
+
+
+def test_offloaded_delay_fits_applied_late_still_lock_tau() -> None:
+    """Fits through take_fit_job / apply_fit_result (the bus process's worker thread), each run
+    and applied 3 ticks after it was taken, on its snapshot: τ still locks within 1 %."""
+    latency = 3
+    sc = replace(NOMINAL, moves=NOMINAL.moves[:2], t_end_s=16.0)
+    run = simulate(load_cfg(), sc, fit_latency_ticks=latency)
+    taus = [e for e in run.core.lock_events if e["kind"] == "tau"]
+    assert len(taus) == 2
+    for lock in taus:
+        assert lock["value"] == pytest.approx(run.round_trip_s[lock["tick"]], rel=1e-2)
+    assert run.core.supervisor.fit_durations_s  # results were applied
+    inline = simulate(load_cfg(), replace(sc, moves=sc.moves[:1], t_end_s=4.0))
+    first = {e["kind"]: e for e in inline.core.lock_events}["tau"]
+    assert abs(taus[0]["tick"] - first["tick"]) <= latency + 2 * inline.cfg["estimator"][
+        "fit_every_ticks"]
+
+
+def test_fit_results_of_a_finished_identification_are_dropped() -> None:
+    """A job taken during the first maneuver and applied during the second one (after a τ lock
+    and a restart) is dropped: it neither feeds the new identification nor counts as a fit."""
+    held: dict[str, object] = {}
+
+    def on_tick(k: int, core: ControllerCore) -> None:
+        sup = core.supervisor
+        if "job" not in held and sup.wants_fit:
+            held["job"] = sup.take_fit_job()
+        if "job" in held and "dropped" not in held and sup.restarts == 2 and sup.fit_durations_s:
+            durations, tel = list(sup.fit_durations_s), core.telemetry()
+            job = held["job"]
+            assert callable(job)
+            sup.apply_fit_result(job())
+            held["dropped"] = (sup.fit_durations_s == durations
+                               and core.telemetry() == pytest.approx(tel, nan_ok=True))
+
+    sc = replace(NOMINAL, moves=NOMINAL.moves[:2], t_end_s=16.0)
+    run = simulate(load_cfg(), sc, inline_fit=False, on_tick=on_tick)
+    assert held.get("dropped") is True
+    taus = [e for e in run.core.lock_events if e["kind"] == "tau"]
+    assert len(taus) == 2 and taus[1]["value"] == pytest.approx(0.462, rel=1e-2)

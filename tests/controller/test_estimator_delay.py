@@ -3,6 +3,7 @@
 import csv
 import json
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from controller.estimator_delay import (
     make_delay_estimator,
     motor_foh_filter,
 )
+from controller.identify import IdentifySettings, identify
 from controller.sentinel import Sentinel
 
 DATA = Path("/work/shared/data")
@@ -159,3 +161,77 @@ def test_factory_and_bad_names() -> None:
         make_delay_estimator("smith", TS, GATE)
     with pytest.raises(ValueError, match="input_hold"):
         ExactDelayEstimator(TS, 1.5, 0.03, GATE, "trapezoid")
+
+
+def test_factory_passes_the_residual_gate_and_identify_uses_it() -> None:
+    est = make_delay_estimator("exact", TS, GATE, max_rel_residual=0.2)
+    assert isinstance(est, ExactDelayEstimator) and est.max_rel_residual == 0.2
+    cfg = tomllib.loads((Path(__file__).resolve().parents[2] / "hil.toml").read_text())
+    t, ref, tm = load("nominal-noisefree")
+    tm = tm + 2e-4 * np.random.default_rng(0).standard_normal(len(t))  # > the LSB allowance
+    extra = {"onset_threshold_lsb": 3.5, "frequency_start": "onset", "input_hold": "foh"}
+    for gate, locks in ((5e-2, True), (1e-4, False)):  # no fit passes a 0.01 % gate
+        res = identify(t, ref, tm, np.zeros_like(t),
+                       IdentifySettings.from_config(cfg, **extra, oe_max_rel_residual=gate))
+        assert (res["tau"]["value"] is not None) == locks
+
+
+def test_reset_clears_the_fit_durations() -> None:
+    t, ref, tm = load("nominal-noisefree")
+    est = ExactDelayEstimator(TS, 1.5, 0.03, GATE, "foh", noise_std_rad=NOISE)
+    replay(est, t, ref, tm)
+    assert est.fit_durations_s
+    est.reset()
+    assert est.fit_durations_s == []
+
+
+def test_fit_job_works_on_a_snapshot() -> None:
+    """The job of fit_job() sees the samples of the moment it was taken, whatever comes later;
+    apply() installs its outcome exactly as fit() would."""
+    t, ref, tm = load("nominal-noisefree")
+    half = len(t) // 2
+    a = ExactDelayEstimator(TS, 1.5, 0.03, GATE, "foh", noise_std_rad=NOISE)
+    b = ExactDelayEstimator(TS, 1.5, 0.03, GATE, "foh", noise_std_rad=NOISE)
+    for i in range(half):
+        a.update(float(ref[i]), float(tm[i]))
+        b.update(float(ref[i]), float(tm[i]))
+    job = a.fit_job()
+    for i in range(half, len(t)):
+        a.update(float(ref[i]), float(tm[i]))  # the live estimator moves on
+    late = a.apply(job())
+    assert late == b.fit() and late.valid
+    assert a.rel_residual == b.rel_residual and len(a.fit_durations_s) == 1
+
+
+def respond(cmd: np.ndarray, tau: float, mu: float) -> np.ndarray:
+    """θm of M_μ e^(−τs) driven by the FOH-interpolated cmd (at rest at cmd[0] before), on the
+    encoder grid."""
+    t = np.arange(len(cmd)) * TS
+    sub = 20
+    tf = np.arange(len(t) * sub) * (TS / sub)
+    u = np.interp(tf - tau, t, cmd - cmd[0], left=0.0)
+    _tt, y, _x = lsim(([1.0], [mu * mu, 2 * mu, 1.0]), u, tf)
+    return LSB * np.round((y[::sub] + cmd[0]) / LSB)
+
+
+@pytest.mark.parametrize(("tau", "mu"), [(0.562, 0.03), (0.802, 0.025)])
+def test_fit_from_stored_history_needs_no_rest(tau: float, mu: float) -> None:
+    """MATH.md §9.5: started mid-motion from stored samples (input history before the scored
+    ones, free offset), the fit still finds the exact delay, and scores the model in use too."""
+    t = np.arange(round(4.0 / TS)) * TS
+    rng = np.random.default_rng(3)
+    cmd = (0.3 + 0.1 * np.sin(2.0 * np.pi * 0.7 * t) + quintic(t, start=1.0, duration=1.5)
+           + 5e-3 * rng.standard_normal(len(t)))  # never at rest
+    y = respond(cmd, tau, mu)
+    start = round(2.0 / TS)  # the trigger, mid-motion
+    lo = start - round((1.5 + 0.25) / TS)
+    est = ExactDelayEstimator(TS, 1.5, 0.03, GATE, "foh", noise_std_rad=NOISE)
+    est.start_from_history(cmd[lo:start].tolist(), y[lo:start].tolist(), start - lo + 50,
+                           reference=(0.4, 0.03))
+    for i in range(start, start + round(0.6 / TS)):
+        est.update(float(cmd[i]), float(y[i]))
+    out = est.fit_job()()
+    assert out.estimate.valid and abs(out.estimate.tau - tau) < 0.1 * TS
+    assert abs(out.estimate.mu / mu - 1) < 0.01
+    assert out.reference_rel > 10 * out.rel_residual  # τ* = 0.4 s is rejected by the data
+    assert est.fit_durations_s == []  # fit_job() alone installs nothing

@@ -153,6 +153,16 @@ def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked() ->
     show("delay 0.46 -> 0.56 s at 20 s (mid-rest)", run)
     errors = [e for e in run.core.restart_events if e["reason"] == "error"]
     assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < 22.0  # detected at rest
+    # τ re-identified at once from stored samples: at rest the motor's stick-slip leaves too much
+    # residual for a lock, so the predictor gets a provisional τ* with Kd × 0.5 (not a lock)
+    prov = run.core.supervisor.provisional_events
+    assert len(prov) == 1 and prov[0]["applied"]
+    assert 0.0 < (prov[0]["tick"] - errors[0]["tick"]) * TS <= 1.5
+    assert prov[0]["tau"] == pytest.approx(0.562, rel=3e-2)
+    assert not any(errors[0]["tick"] < e["tick"] < run.tick(25.0) and e["kind"] == "tau"
+                   for e in run.core.lock_events)
+    # the link is damped before the next move: 63 % overshoot with the stale τ* and Kd = 0
+    assert move_metrics(run)[2].overshoot <= 0.25
     assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2)
     assert run.core.telemetry()["tau_hat"] == pytest.approx(0.562, rel=1e-2)
     assert not run.core.supervisor.safe
@@ -175,9 +185,13 @@ def test_payload_change_without_rest_is_caught_by_the_prediction_error() -> None
     reasons = [e["reason"] for e in run.core.restart_events]
     assert reasons == ["maneuver", "maneuver", "error"]
     k_err = run.core.restart_events[-1]["tick"]
-    lock = next(e for e in run.core.lock_events if e["tick"] > k_err)
-    assert lock["kind"] == "omega" and (lock["tick"] - k_err) * TS <= 1.0
+    after = {e["kind"]: e for e in reversed(run.core.lock_events) if e["tick"] > k_err}
+    lock = after["omega"]
+    assert (lock["tick"] - k_err) * TS <= 1.0
     assert lock["value"] == pytest.approx(run.omega_true[-1], rel=5e-3)
+    # τ is re-identified at once from the stored samples (in motion: a full lock, unchanged)
+    assert (after["tau"]["tick"] - k_err) * TS <= 1.0
+    assert after["tau"]["value"] == pytest.approx(run.round_trip_s[-1], rel=1e-2)
     assert not run.core.supervisor.safe  # triggered in motion: full Kd kept
     late = move_metrics(run)[6:]
     assert all(m.overshoot <= 0.05 and m.settling_s <= 1.2 + 0.462 for m in late), late
