@@ -31,6 +31,8 @@ METRICS = {
     "moves.overshoot_pct_max": "largest overshoot of the tuned moves [%] (see _tuned_moves)",
     "moves.settling_excess_s_max": "largest (settling time - true delay) of the tuned moves",
     "events.move_settling_s_max": "largest settling time of the first move after each event",
+    "events.ripple_growth_max": "largest growth of the tip ripple between an event and the next"
+                                " move (late / early peak-to-peak; <= 1: not growing)",
     "moves.steady_state_error_rad_max": "largest |mean tip error| over 1 s, 10 s after a move",
     "moves.final_ripple_rad_max": "largest tip peak-to-peak over the last 2 s of a rest",
     "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
@@ -46,12 +48,34 @@ METRICS = {
 
 
 def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float]]:
-    """(first tick, end tick, start value, target) of each move; a move lasts until the next."""
+    """(first tick, end tick, start value, target) of each move. A move's own response lasts
+    until the next move or the next event (a plant or link change during its rest is measured
+    as that event's effect, not as this move's settling)."""
     out, value = [], 0.0
     starts = [round(m.at_s / TS_S) for m in scenario.moves] + [n]
+    events = [round(e.at_s / TS_S) for e in scenario.events]
     for i, move in enumerate(scenario.moves):
-        out.append((starts[i], min(starts[i + 1], n), value, move.to_rad))
+        end = min([starts[i + 1], n, *(k for k in events if k > starts[i])])
+        out.append((starts[i], end, value, move.to_rad))
         value = move.to_rad
+    return out
+
+
+def ripple_growth(trace: dict[str, np.ndarray], events: list[dict], moves: list[dict]
+                  ) -> list[float | None]:
+    """Per plant/link event: tip peak-to-peak over the last 1 s before the next move divided by
+    that over the 1 s starting 0.5 s after the event (> 1: the oscillation grows)."""
+    t, tip = trace["t_s"], trace["theta_t_rad"]
+    out = []
+    for ev in (e for e in events if e["kind"] in ("payload", "delay")):
+        later = [m["start_s"] for m in moves if m["start_s"] > ev["at_s"]]
+        end = later[0] if later else float(t[-1])
+        early = tip[(t >= ev["at_s"] + 0.5) & (t < ev["at_s"] + 1.5)]
+        late = tip[(t >= end - 1.0) & (t < end)]
+        if end - ev["at_s"] < 3.0 or early.size == 0 or late.size == 0 or np.ptp(early) == 0:
+            out.append(None)
+        else:
+            out.append(float(np.ptp(late) / np.ptp(early)))
     return out
 
 
@@ -120,7 +144,8 @@ def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: l
     estimates = lock_list(trace, locks)
     return {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
             "estimates": estimates, "events": _events(events, estimates, moves),
-            "outages": outages(trace, events)}
+            "outages": outages(trace, events),
+            "ripple_growth": ripple_growth(trace, events, moves)}
 
 
 def _events(events: list[dict], estimates: dict[str, list], moves: list[dict]) -> list[dict]:
@@ -187,6 +212,8 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
                                                     if e["omega_error_pct"] is not None)
     out["events.relock_tau_error_pct_max"] = _max(abs(e["tau_error_pct"]) for e in relevant
                                                   if e["tau_error_pct"] is not None)
+    growth = [g for g in metrics.get("ripple_growth", []) if g is not None]
+    out["events.ripple_growth_max"] = max(growth) if growth else None
     cuts = metrics.get("outages", [])
     out["outage.faulted"] = float(all(c["faulted"] for c in cuts)) if cuts else None
     out["outage.recovered_after_s_max"] = _max(c["recovered_after_s"] for c in cuts)
