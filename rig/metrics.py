@@ -21,6 +21,7 @@ from rig.scenario import Scenario
 
 STEADY_AFTER_S = 10.0
 STEADY_WINDOW_S = 1.0
+WINDOW_EVENTS = ("payload", "delay", "link_cut", "controller_restart")
 ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
 COMPANION = {"omega": "k", "tau": "mu"}  # locked together with the main estimate
 METRICS = {
@@ -50,10 +51,11 @@ METRICS = {
 def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float]]:
     """(first tick, end tick, start value, target) of each move. A move's own response lasts
     until the next move or the next event (a plant or link change during its rest is measured
-    as that event's effect, not as this move's settling)."""
+    as that event's effect, not as this move's settling); gauge offset and drift do not end it:
+    rejecting them over the whole rest is what those scenarios test."""
     out, value = [], 0.0
     starts = [round(m.at_s / TS_S) for m in scenario.moves] + [n]
-    events = [round(e.at_s / TS_S) for e in scenario.events]
+    events = [round(e.at_s / TS_S) for e in scenario.events if e.kind in WINDOW_EVENTS]
     for i, move in enumerate(scenario.moves):
         end = min([starts[i + 1], n, *(k for k in events if k > starts[i])])
         out.append((starts[i], end, value, move.to_rad))
