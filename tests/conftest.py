@@ -16,6 +16,10 @@ from protocol.bus import open_bus
 from rig import config
 
 REPO = Path(__file__).resolve().parents[1]
+# Tests that run real processes in real time: the VM host stalls every process for 10-300 ms a few
+# times a second (see hil bench clock), which now and then breaks a 2 ms loop for one attempt.
+# Such a test runs up to 3 times; one that fails 3 times in a row fails.
+REALTIME_RETRY = pytest.mark.flaky(reruns=2, reruns_delay=2)
 _ports = itertools.count(41000 + (os.getpid() % 400) * 20)
 
 

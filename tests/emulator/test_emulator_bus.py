@@ -12,10 +12,10 @@ from protocol.bus import open_bus
 from protocol.frames import FrameChecker, message
 from rig import config
 from tests.buspeer import BusPeer
-from tests.conftest import start_hil, stop, wait_for_frame
+from tests.conftest import REALTIME_RETRY, start_hil, stop, wait_for_frame
 
 SENSOR_FRAMES = ("SYNC", "ENCODER", "GAUGE")
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), REALTIME_RETRY]
 
 
 def read_truth(path) -> dict[str, np.ndarray]:

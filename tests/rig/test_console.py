@@ -10,10 +10,10 @@ import numpy as np
 import pexpect
 import pytest
 
-from tests.conftest import REPO, start_hil, stop
+from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 from tests.emulator.test_emulator_bus import read_truth
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.timeout(180), REALTIME_RETRY]
 
 
 def pump(console: pexpect.spawn, seconds: float) -> None:

@@ -23,9 +23,9 @@ from protocol.link import FaultCommand, LinkKeys, session_config
 from protocol.security import LinkSecurity
 from rig import config
 from rig.faults import FaultTimeout, send_fault, wait_alive
-from tests.conftest import REPO, start_hil, stop
+from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 
-pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]
 
 HEARTBEAT_GATEWAY = message("HEARTBEAT_GATEWAY").frame_id
 PROBE_ID = 0x7AB           # not in the DBC: nothing else on the rig bus sends it

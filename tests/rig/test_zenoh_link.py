@@ -25,9 +25,9 @@ import zenoh
 from protocol.frames import FrameChecker, FrameEncoder, database, message
 from protocol.link import FaultCommand, LinkKeys, session_config
 from rig.faults import send_fault
-from tests.conftest import REPO, start_hil, stop
+from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 
-pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]
 
 FORWARD_DELAY_S = 0.46  # hil.toml link.forward_delay_s
 RATE_HZ = 500
