@@ -49,16 +49,16 @@ def evaluate(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunSt
     files = [trace for trace, _ in state.controller_files]
     trace = hiltrace.merge(folder, cfg, files, t0, scenario.duration_s, delays)
     runfolder.write_trace(folder / "trace.csv", trace)
-    index = {}
     truth_ticks = hiltrace.read_csv(folder / "truth.csv")
     t = truth_ticks["wall_s"] - t0
     kept = truth_ticks["tick"][(t >= 0) & (t <= scenario.duration_s)].astype(int)
     index = {int(k): i for i, k in enumerate(kept)}
-    locks = [lk for tr, sm in state.controller_files
-             for lk in hiltrace.controller_locks(sm, tr, index)]
+    locks, restarts = ([ev for tr, sm in state.controller_files
+                        for ev in hiltrace.controller_events(sm, tr, index, kind)]
+                       for kind in ("lock_events", "restart_events"))
     events = [{"at_s": e.at_s, "kind": e.kind, "value": e.value} for e in scenario.events
               if e.kind != "controller_restart"] + state.restarts
-    body = {**base, **M.compute(trace, locks, events, scenario, cfg)}
+    body = {**base, **M.compute(trace, locks, events, scenario, cfg, restarts)}
     body["timing"] = _timing(folder, trace)
     body["bus"] = _bus(folder, state, scenario.duration_s, cfg["bus"]["bitrate"])
     body["link"] = _read_json(folder / "gateway.json").get("release_error", {})

@@ -86,12 +86,13 @@ def _round_trip(t: np.ndarray, cfg: dict[str, Any], changes: list[tuple[float, f
     return forward + cfg["link"]["return_delay_s"] + TS_S
 
 
-def controller_locks(summary: Path, trace: Path, index_of_tick: dict[int, int]) -> list[dict]:
-    """Lock events of one controller process with ``tick`` = row of the merged trace (the
-    controller's core tick is mapped to the sensor tick of the step it happened in)."""
+def controller_events(summary: Path, trace: Path, index_of_tick: dict[int, int],
+                      kind: str = "lock_events") -> list[dict]:
+    """Lock (or restart) events of one controller process with ``tick`` = row of the merged
+    trace (the core tick is mapped to the sensor tick of the step it happened in)."""
     if not summary.exists() or not trace.exists():
         return []
-    events = json.loads(summary.read_text()).get("lock_events", [])
+    events = json.loads(summary.read_text()).get(kind, [])
     rows = read_csv(trace)
     sensor_tick = dict(zip(rows.get("core_tick", []), rows.get("tick", []), strict=True))
     out = []

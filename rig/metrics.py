@@ -40,7 +40,7 @@ METRICS = {
     "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
     "events.relock_tau_error_pct_max": "largest |tau error| at relock [%]",
     "outage.faulted": "1 when the drive faulted (watchdog) during every link/controller outage",
-    "outage.recovered_after_s_max": "latest return to ENABLED after an outage ended [s]",
+    "outage.recovered_after_s_max": "latest return to ENABLED after an outage and its fault [s]",
     "outage.hold_motion_rad_max": "largest motor motion while the drive held after an outage",
     "sim.realtime_factor": "simulated time / wall time",
     "bus.lost_frames": "frames lost on the bus (HIL only)",
@@ -130,7 +130,8 @@ def lock_list(trace: dict[str, np.ndarray], locks: list[dict[str, Any]]) -> dict
 
 
 def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: list[dict],
-            scenario: Scenario, cfg: dict[str, Any]) -> dict[str, Any]:
+            scenario: Scenario, cfg: dict[str, Any],
+            restarts: list[dict[str, Any]] = ()) -> dict[str, Any]:
     """The metrics.json body (without timing and bus, which the caller adds); the onset rule is
     the supervisor's (estimator.onset_threshold_lsb, supervisor.onset_jitter_factor)."""
     threshold = cfg["estimator"]["onset_threshold_lsb"] * cfg["encoder"]["lsb_rad"]
@@ -145,12 +146,16 @@ def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: l
         moves[-1]["motor_onset_s"] = onsets[-1]
     estimates = lock_list(trace, locks)
     return {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
-            "estimates": estimates, "events": _events(events, estimates, moves),
+            "estimates": estimates,
+            "events": _events(events, estimates, moves, [r["tick"] * TS_S for r in restarts]),
             "outages": outages(trace, events),
             "ripple_growth": ripple_growth(trace, events, moves)}
 
 
-def _events(events: list[dict], estimates: dict[str, list], moves: list[dict]) -> list[dict]:
+def _events(events: list[dict], estimates: dict[str, list], moves: list[dict],
+            restarts_s: list[float]) -> list[dict]:
+    """Per event: when the controller restarted identification after it (detected_s), the next
+    move's motor onset, and when both omega and tau had locked again (relocked_s)."""
     out = []
     for ev in events:
         later = [m for m in moves if m["start_s"] >= ev["at_s"]]
@@ -158,7 +163,8 @@ def _events(events: list[dict], estimates: dict[str, list], moves: list[dict]) -
         relock = {name: next((lk for lk in estimates[name] if lk["at_s"] > ev["at_s"]), None)
                   for name in ("omega", "tau")}
         relocked = None if None in relock.values() else max(lk["at_s"] for lk in relock.values())
-        out.append({**ev, "detected_s": onset, "relocked_s": relocked,
+        detected = next((t for t in sorted(restarts_s) if t > ev["at_s"]), None)
+        out.append({**ev, "detected_s": detected, "next_onset_s": onset, "relocked_s": relocked,
                     "relock_after_onset_s": None if relocked is None or onset is None
                     else relocked - onset,
                     "omega_error_pct": relock["omega"]["error_pct"] if relock["omega"] else None,
@@ -178,11 +184,13 @@ def outages(trace: dict[str, np.ndarray], events: list[dict]) -> list[dict[str, 
         end = ev["at_s"] + ev["value"]
         window = (t >= ev["at_s"]) & (t <= end + 2.0)
         faulted = np.nonzero(window & (state == FAULT_STATE))[0]
-        back = np.nonzero((t >= end) & (state == ENABLED_STATE))[0]
+        since = float(t[faulted[0]]) if faulted.size else end
+        back = np.nonzero((t >= max(end, since)) & (state == ENABLED_STATE))[0]
         motion = float(np.ptp(theta[faulted])) if faulted.size else None
         out.append({**ev, "end_s": end, "faulted": bool(faulted.size),
                     "fault_at_s": float(t[faulted[0]]) if faulted.size else None,
-                    "recovered_after_s": float(t[back[0]] - end) if back.size else None,
+                    "recovered_after_s": float(t[back[0]] - max(end, since)) if back.size
+                    else None,
                     "hold_motion_rad": motion})
     return out
 

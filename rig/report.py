@@ -125,9 +125,10 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
              _table("Locks", ["estimate", "at [s]", "value", "truth", "error [%]"],
                     [[name, x["at_s"], x["value"], x["truth"], x["error_pct"]]
                      for name, locks in m["estimates"].items() for x in locks]),
-             _table("Events", ["at [s]", "kind", "value", "next onset [s]", "relocked [s]"],
-                    [[x["at_s"], x["kind"], x["value"], x["detected_s"], x["relocked_s"]]
-                     for x in m["events"]]),
+             _table("Events", ["at [s]", "kind", "value", "detected [s]", "next onset [s]",
+                               "relocked [s]"],
+                    [[x["at_s"], x["kind"], x["value"], x["detected_s"], x.get("next_onset_s"),
+                      x["relocked_s"]] for x in m["events"]]),
              _table("Outages (link cut, controller restart)",
                     ["at [s]", "kind", "length [s]", "drive faulted", "fault at [s]",
                      "re-enabled after [s]", "motion while held [rad]"],

@@ -71,12 +71,13 @@ class Orchestrator:
         import zenoh
 
         recorder = BusRecorder(self.cfg["bus"], self.folder / "bus.log")
-        session = zenoh.open(session_config(split_endpoints(self.cfg["link"]["endpoint"]),
-                                            listen=False, connect_timeout_s=START_TIMEOUT_S,
-                                            security=LinkSecurity.from_config(self.cfg))) \
-            if self._start_rig() else None
+        self._start_rig()
+        session = None
         try:
-            if session is not None and self._ready(session):
+            session = zenoh.open(session_config(
+                split_endpoints(self.cfg["link"]["endpoint"]), listen=False,
+                connect_timeout_s=START_TIMEOUT_S, security=LinkSecurity.from_config(self.cfg)))
+            if self._ready(session):
                 recorder.start()
                 self._play(session)
         finally:
@@ -94,12 +95,11 @@ class Orchestrator:
         self.state.children.append(child)
         return child
 
-    def _start_rig(self) -> bool:
+    def _start_rig(self) -> None:
         f = self.folder
         self._spawn("gateway", "--quiet", "--summary", str(f / "gateway.json"))
         self._spawn("emulator", "--quiet", "--zenoh", "--trace", str(f / "truth.csv"),
                     "--summary", str(f / "emulator.json"))
-        return True
 
     def _start_controller(self) -> None:
         n = len(self.state.controller_files) + 1

@@ -44,6 +44,7 @@ class SimResult:
     events: list[dict[str, Any]]
     step_us: np.ndarray
     wall_s: float
+    restarts: list[dict[str, Any]] = field(default_factory=list)
     cfg: dict[str, Any] = field(repr=False, default_factory=dict)
 
     @property
@@ -124,7 +125,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             progress(k / n)
     wall = time.perf_counter() - start
     return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
-                     step_ns / 1e3, wall, cfg)
+                     step_ns / 1e3, wall, restarts=list(core.restart_events), cfg=cfg)
 
 
 def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:

@@ -16,7 +16,8 @@ from rig.sim import SimResult, simulate
 
 def evaluate(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[str, Any]:
     """metrics.json body of one SIL result: metrics, timing, summary figures, expectations."""
-    body = M.compute(result.trace, result.locks, result.events, scenario, result.cfg)
+    body = M.compute(result.trace, result.locks, result.events, scenario, result.cfg,
+                     result.restarts)
     steps = result.step_us
     body["timing"] = {"controller_step_p50_us": float(np.percentile(steps, 50)),
                       "controller_step_p99_us": float(np.percentile(steps, 99)),
