@@ -19,7 +19,7 @@ from controller.estimator_delay import (
 from controller.identify import IdentifySettings, identify
 from controller.sentinel import Sentinel
 
-DATA = Path("/work/shared/data")
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 TRUTHS = json.loads((DATA / "truths.json").read_text())
 TS = 0.002
 LSB = 7e-5

@@ -14,7 +14,7 @@ from controller.estimator_frequency import FrequencyEstimator
 from controller.operators import Chain
 from controller.sentinel import Sentinel
 
-DATA = Path("/work/shared/data")
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 K = 1.66
 W = math.sqrt(K / (0.05 * 0.5**2))  # 11.524 rad/s
 CHI = 0.37  # gauge offset [N·m]

@@ -12,7 +12,7 @@ import pytest
 from controller.identify import IdentifySettings, identify
 
 ROOT = Path(__file__).resolve().parents[2]
-DATA = Path("/work/shared/data")
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 TRUTHS = json.loads((DATA / "truths.json").read_text())
 CFG = tomllib.loads((ROOT / "hil.toml").read_text())
 # keys not (yet) in hil.toml are passed explicitly; the reference traces are FOH-held
