@@ -23,9 +23,10 @@ from emulator.clock import RigClock
 from emulator.drive import Drive
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
-from emulator.truth import TruthWriter
+from emulator.truth import TRUTH_COLUMNS
 from protocol.bus import OwnEchoFilter
 from protocol.frames import FrameChecker, FrameEncoder, message
+from protocol.records import CsvRecorder
 from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, ticks
 
 OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
@@ -63,7 +64,7 @@ class EmulatorNode:
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self.clock = RigClock(TS_S, cfg["timing"]["late_threshold_s"], cfg["timing"]["spin_s"])
         self.sent: Counter[str] = Counter()
-        self.truth = TruthWriter(trace_path) if trace_path else None
+        self.truth = CsvRecorder(trace_path, TRUTH_COLUMNS) if trace_path else None
         self.on_second = on_second
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
         self._commands: deque[tuple[float, dict[str, float]]] = deque()

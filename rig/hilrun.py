@@ -49,10 +49,7 @@ def evaluate(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunSt
     files = [trace for trace, _ in state.controller_files]
     trace = hiltrace.merge(folder, cfg, files, t0, scenario.duration_s, delays)
     runfolder.write_trace(folder / "trace.csv", trace)
-    truth_ticks = hiltrace.read_csv(folder / "truth.csv")
-    t = truth_ticks["wall_s"] - t0
-    kept = truth_ticks["tick"][(t >= 0) & (t <= scenario.duration_s)].astype(int)
-    index = {int(k): i for i, k in enumerate(kept)}
+    index = {int(k): i for i, k in enumerate(trace["tick"])}
     locks, restarts = ([ev for tr, sm in state.controller_files
                         for ev in hiltrace.controller_events(sm, tr, index, kind)]
                        for kind in ("lock_events", "restart_events"))

@@ -42,7 +42,8 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
     t = truth["wall_s"] - t0_wall
     keep = (t >= 0) & (t <= duration_s)
     ticks = truth["tick"][keep].astype(int)
-    out = {"t_s": t[keep], "theta_m_ref_applied_rad": truth["theta_m_ref_rad"][keep],
+    out = {"t_s": t[keep], "tick": ticks.astype(float),
+           "theta_m_ref_applied_rad": truth["theta_m_ref_rad"][keep],
            "theta_m_rad": truth["theta_m_rad"][keep], "theta_t_rad": truth["theta_t_rad"][keep],
            "gauge_true_nm": truth["gauge_true_nm"][keep],
            "gauge_meas_nm": truth["gauge_meas_nm"][keep], "encoder_rad": truth["encoder_rad"][keep],

@@ -24,7 +24,7 @@ from protocol.bus import open_bus
 from protocol.link import LinkKeys, session_config, split_endpoints
 from protocol.security import LinkSecurity
 from rig.faults import wait_alive
-from rig.scenario import Scenario, _toml
+from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 15.0
@@ -55,7 +55,7 @@ class Orchestrator:
                  overrides: list[str], progress: Any = None) -> None:
         self.cfg, self.scenario, self.folder = cfg, scenario, folder
         self.base_args = ["--config", config_path]
-        for item in [*(f"{k}={_toml(v)}" for k, v in scenario.overrides.items()), *overrides]:
+        for item in [*scenario.override_items(), *overrides]:
             self.base_args += ["--set", item]
         self.progress = progress
         self.state = RunState()

@@ -86,10 +86,15 @@ class Scenario:
         import copy
 
         cfg = copy.deepcopy(base)
-        for key, value in {**self.overrides, **(extra or {})}.items():
-            config.apply_override(cfg, f"{key}={_toml(value)}")
+        for item in self.override_items(extra):
+            config.apply_override(cfg, item)
         config.validate(cfg, f"scenario {self.name}")
         return cfg
+
+    def override_items(self, extra: dict[str, Any] | None = None) -> list[str]:
+        """This scenario's overrides (and ``extra``) as ``KEY=VALUE`` items, as for ``--set``."""
+        merged = {**self.overrides, **(extra or {})}
+        return [f"{key}={_toml(value)}" for key, value in merged.items()]
 
     def reference(self, t_s: float) -> float:
         """Operator tip reference at ``t_s`` [rad]."""
