@@ -310,9 +310,14 @@ class FitOutcome:
     rel_residual: float
     duration_s: float
     reference_rel: float = math.nan
+    excited: bool = True
 
 
-NOT_EXCITED = FitOutcome(INVALID, None, math.nan, 0.0)
+NOT_EXCITED = FitOutcome(INVALID, None, math.nan, 0.0, excited=False)
+
+
+def _not_excited() -> FitOutcome:
+    return NOT_EXCITED
 
 
 @dataclass(frozen=True, slots=True)
@@ -514,7 +519,7 @@ class ExactDelayEstimator:
         """A closure over a snapshot (copies) of the samples and the warm start that runs the fit
         of all samples so far in any thread; install its outcome with :meth:`apply`."""
         if not self.excited:
-            return lambda: NOT_EXCITED
+            return _not_excited
         u = np.array(self._ref) - self._ref[0]
         y = np.array(self._meas)
         s = self._score_from
@@ -530,7 +535,7 @@ class ExactDelayEstimator:
 
     def apply(self, outcome: FitOutcome) -> DelayEstimate:
         """Install a fit outcome (warm start, residual, duration); returns its estimate."""
-        if outcome is NOT_EXCITED:
+        if not outcome.excited:
             self.last = INVALID
             return INVALID
         self.fit_durations_s.append(outcome.duration_s)

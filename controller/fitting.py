@@ -1,33 +1,62 @@
 """Delay fits beside the tick loop (MATH.md §3: the exact-delay fit is O(N), 1-5 ms here).
 
-The tick thread takes a fit job (a snapshot of the samples and the warm start) when the
-supervisor wants one, a worker thread runs it, and the tick thread applies the result at its next
-poll, so a fit never holds a controller step. The interpreter's switch interval is cut to 0.5 ms so
-that the worker cannot keep the tick thread waiting for the GIL for long.
+The tick thread takes a fit job (a picklable snapshot of the samples and the warm start) when the
+supervisor wants one, a worker runs it, and the tick thread applies the result at its next poll,
+so a fit never holds a controller step. ``estimator.fit_runner`` says where the worker is:
+
+- ``process`` (default): one worker process. The fit's numpy work then never competes with the
+  tick thread and the bus callbacks for the GIL (in a thread, fits took 35 ms median on the rig
+  instead of 0.4 ms, and the tick loop fell behind its sensors).
+- ``thread``: one worker thread (the interpreter's switch interval is cut to 0.5 ms).
+- ``inline``: in the tick thread, inside the step (the SIL loop's way).
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import sys
-import threading
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any
 
+RUNNERS = ("process", "thread", "inline")
 SWITCH_INTERVAL_S = 0.0005
 
 
-class FitRunner:
-    """Runs ``supervisor``'s delay fits in one worker thread, one at a time."""
+def _timed(job: Any) -> tuple[Any, float]:
+    start = time.perf_counter()
+    result = job()
+    return result, time.perf_counter() - start
 
-    def __init__(self, supervisor: Any, offload: bool = True) -> None:
-        self.supervisor = supervisor
-        self.offloaded = offload
-        supervisor.inline_fit = not self.offloaded
+
+def _warm_up() -> None:
+    """Import the fit's modules in the worker before the first job needs them."""
+    import controller.estimator_delay  # noqa: F401
+
+
+def _executor(runner: str) -> Executor | None:
+    if runner == "process":
+        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    if runner == "thread":
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="delay-fit")
+        return ThreadPoolExecutor(max_workers=1, thread_name_prefix="delay-fit")
+    if runner == "inline":
+        return None
+    raise ValueError(f"fit runner {runner!r}: must be one of {', '.join(RUNNERS)}")
+
+
+class FitRunner:
+    """Runs ``supervisor``'s delay fits in one worker (``runner`` in RUNNERS), one at a time."""
+
+    def __init__(self, supervisor: Any, runner: str = "process") -> None:
+        self.supervisor = supervisor
+        self.runner = runner
+        self._pool = _executor(runner)
+        self.offloaded = self._pool is not None
+        supervisor.inline_fit = not self.offloaded
         self._future: Future | None = None
-        self._lock = threading.Lock()
+        if runner == "process":
+            self._future = self._pool.submit(_warm_up)
         self.durations_s: list[float] = []
         self.skipped = 0
 
@@ -35,35 +64,38 @@ class FitRunner:
         """Start the wanted fit unless one is running (then the next wanted one catches up)."""
         if not (self.offloaded and self.supervisor.wants_fit):
             return
-        if self._future is not None:
+        if self._future is not None and not self._poll_warm_up():
             self.skipped += 1
             return
         job = self.supervisor.take_fit_job()
         if job is not None:
-            self._future = self._pool.submit(self._timed, job)
+            self._future = self._pool.submit(_timed, job)
 
     def poll(self) -> None:
         """Apply a finished fit (tick thread)."""
         if self._future is not None and self._future.done():
-            result, elapsed = self._future.result()
+            outcome = self._future.result()
             self._future = None
+            if outcome is None:
+                return  # the warm-up
+            result, elapsed = outcome
             self.durations_s.append(elapsed)
             self.supervisor.apply_fit_result(result)
 
-    def stats(self) -> dict[str, float]:
+    def _poll_warm_up(self) -> bool:
+        """True when nothing is running any more (a finished fit is applied first)."""
+        self.poll()
+        return self._future is None
+
+    def stats(self) -> dict[str, Any]:
         import numpy as np
 
         d = np.array(self.durations_s) * 1e3
+        base = {"runner": self.runner, "fits": int(d.size), "skipped": self.skipped}
         if d.size == 0:
-            return {"fits": 0, "skipped": self.skipped}
-        return {"fits": int(d.size), "skipped": self.skipped, "p50_ms": float(np.median(d)),
-                "max_ms": float(d.max())}
+            return base
+        return {**base, "p50_ms": float(np.median(d)), "max_ms": float(d.max())}
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
-
-    @staticmethod
-    def _timed(job: Any) -> tuple[Any, float]:
-        start = time.perf_counter()
-        result = job()
-        return result, time.perf_counter() - start
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)

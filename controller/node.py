@@ -50,11 +50,11 @@ class ControllerNode:
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.commander = DriveCommander()
-        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_in_thread"])
+        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"])
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
         self._pending: dict[int, dict[str, float]] = {}
-        self._sync_tick = 0
+        self._sync_tick, self._sync_at = 0, time.monotonic()
         self._last_tick: int | None = None
         self.coasted = 0
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
@@ -76,7 +76,7 @@ class ControllerNode:
                 if frame is not None:
                     self._handle(frame, now)
                 self.fits.poll()
-                self._keep_alive(now)
+                self._keep_alive(now, idle=frame is None)
         finally:
             self.fits.close()
             if self.trace:
@@ -111,7 +111,7 @@ class ControllerNode:
         elif checked.name == "DRIVE_STATUS":
             self.commander.on_status(int(sig["State"]))
         elif checked.name == "SYNC":
-            self._sync_tick = int(sig["Tick"])
+            self._sync_tick, self._sync_at = int(sig["Tick"]), now
 
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
         """One controller step on the sensors of ``tick``; ticks that never came are coasted
@@ -131,7 +131,7 @@ class ControllerNode:
         self.fits.submit_if_wanted()
         self._last_sensor, self._stale = now, False
         self.steps += 1
-        self._send(u, now)
+        self._send(u, now, tick)
         if self.trace or (self.publish and self.steps % TELEMETRY_EVERY == 0):
             tel = self.core.telemetry()
             if self.trace:
@@ -140,19 +140,24 @@ class ControllerNode:
                 self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
                               "stale": self._stale, "steps": self.steps})
 
-    def _keep_alive(self, now: float) -> None:
-        if now - self._last_sensor > self.stale_s and now - self._last_sent >= TS_S:
+    def _keep_alive(self, now: float, idle: bool) -> None:
+        """Heartbeat; and the held output while the sensors are stale, which they are only when
+        nothing waits to be read (``idle``): after a stall of this process, the sensors queued
+        meanwhile are stepped first (a held output stamped later would hold them back)."""
+        if idle and now - self._last_sensor > self.stale_s and now - self._last_sent >= TS_S:
             self._stale = True
             held = self.core.hold()
             if held == held:
                 self.stale_sends += 1
-                self._send(held, now)
+                self._send(held, now, self._sync_tick + int((now - self._sync_at) / TS_S))
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat = now
             self.bus.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,
                                              UptimeMs=round((now - self._t0) * 1000)))
 
-    def _send(self, u: float, now: float) -> None:
+    def _send(self, u: float, now: float, stamp: int) -> None:
+        """Send set point ``u`` [rad] stamped with the SYNC tick it answers (``stamp``): the
+        sensors' tick for a step, the rig's tick now (extrapolated) for a held output."""
         if u != u:
             return
         if abs(u) > THETA_REF_LIMIT:
@@ -160,7 +165,7 @@ class ControllerNode:
             self.clamped += 1
         enable, reset = self.commander.bits()
         self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
-                                         FaultReset=int(reset), SyncTick=self._sync_tick & 0xFFFF))
+                                         FaultReset=int(reset), SyncTick=stamp % TICK_MODULO))
         self._last_sent = now
 
     def _record(self, tick: int, now: float, r: float, u: float, theta_m: float, gauge: float,

@@ -63,6 +63,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Protocol
 
 from controller.estimator_delay import INVALID as DELAY_INVALID
@@ -118,6 +119,15 @@ class RestartPolicy:
         """Read the [supervisor] section of the parsed hil.toml."""
         s = cfg["supervisor"]
         return cls(**{name: s[name] for name in cls.__dataclass_fields__})
+
+
+def _tagged(gen: int, job: Callable[[], Any]) -> tuple[int, Any]:
+    """Run a fit ``job`` and tag its outcome with the identification generation ``gen``."""
+    return gen, job()
+
+
+def _identity(value: Any) -> Any:
+    return value
 
 
 @dataclass(frozen=True)
@@ -476,13 +486,12 @@ class Supervisor:
         return self._fit_job() if self._delay_on else None
 
     def _fit_job(self) -> Callable[[], tuple[int, Any]]:
-        """Fit job tagged with the identification generation (the Padé fit is O(1): run now)."""
+        """Fit job tagged with the identification generation (the Padé fit is O(1): run now).
+        The job pickles, so it may run in another process."""
         gen = self._fit_gen
         if isinstance(self._delay, ExactDelayEstimator):
-            job = self._delay.fit_job()
-            return lambda: (gen, job())
-        est = self._delay.fit()
-        return lambda: (gen, est)
+            return partial(_tagged, gen, self._delay.fit_job())
+        return partial(_tagged, gen, partial(_identity, self._delay.fit()))
 
     def apply_fit_result(self, result: Any) -> None:
         """Install a result of a :meth:`take_fit_job` closure (tick thread, between two steps) as

@@ -69,6 +69,7 @@ class EmulatorNode:
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
         self._commands: deque[tuple[float, dict[str, float]]] = deque()
         self._wall_minus_clock = 0.0
+        self._cmd_sync_tick = -1
         self._next_frames: list[tuple[str, can.Message]] = []
         self._stop = False
         self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
@@ -171,6 +172,7 @@ class EmulatorNode:
         theta_m = self.plant.theta_m
         cmd = self._newest_command(tick)
         if cmd is not None:
+            self._cmd_sync_tick = int(cmd["SyncTick"])
             self.drive.command(now, cmd["ThetaMRef"], bool(cmd["Enable"]),
                                bool(cmd["FaultReset"]), theta_m)
         set_point = self.drive.tick(now, theta_m)
@@ -180,7 +182,7 @@ class EmulatorNode:
                               self.plant.theta_t,
                               self.plant.gauge_torque, self._sample[1], self._sample[0],
                               self.plant.params.payload_kg, self._voltage, self.drive.state,
-                              self.drive.fault_code))
+                              self.drive.fault_code, self._cmd_sync_tick))
         self.plant.step(set_point)
         self.gauge.advance(TS_S)
 

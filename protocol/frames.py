@@ -148,3 +148,25 @@ def choice_values(frame: str, signal: str) -> dict[str, int]:
 def choice_names(frame: str, signal: str) -> dict[int, str]:
     """The DBC value table of ``frame.signal`` as raw value -> name."""
     return {raw: name for name, raw in choice_values(frame, signal).items()}
+
+
+TICK_STAMPS = {"SYNC": "Tick", "DRIVE_CMD": "SyncTick"}
+TICK_STAMP_MODULO = 1 << 16  # DRIVE_CMD carries the low 16 bits of the SYNC tick
+
+
+@lru_cache(maxsize=1)
+def _stamp_ids() -> dict[int, tuple[Message, str]]:
+    return {message(name).frame_id: (message(name), sig) for name, sig in TICK_STAMPS.items()}
+
+
+def tick_stamp(frame: can.Message) -> int | None:
+    """The SYNC tick (low 16 bits) a SYNC or DRIVE_CMD frame carries; None for any other frame
+    and for one that does not decode (no integrity check: a forwarder must not judge)."""
+    entry = _stamp_ids().get(frame.arbitration_id)
+    if entry is None or frame.dlc != entry[0].length:
+        return None
+    msg, sig = entry
+    try:
+        return int(msg.decode(bytes(frame.data), decode_choices=False)[sig]) % TICK_STAMP_MODULO
+    except (ValueError, KeyError, cantools.database.DecodeError):
+        return None

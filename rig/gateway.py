@@ -1,10 +1,12 @@
 """The rig end of the operator link (``hil gateway``, DESIGN §1, §4): rig CAN bus <-> Zenoh.
 
-Frames from ``can/down`` are held for the forward delay, then sent on the rig bus; frames heard on
-the rig bus are held for the return delay, then published on ``can/up`` (everything due at one
-release goes out as one sample). Each direction is a ``DelayLine`` (order kept, optional jitter
-and loss, cut-offs). The release loop sleeps until the next due time minus ``gateway.spin_s``
-and busy-waits the rest; the release error (release time - due time [s]) of every frame is kept.
+Frames from ``can/down`` are held for the forward delay, then sent on the rig bus (a DRIVE_CMD's
+delay counts from the deadline of the tick it answers, rig.stamps, unless
+``link.release_from = "arrival"``); frames heard on the rig bus are held for the return delay,
+then published on ``can/up`` (everything due at one release goes out as one sample). Each
+direction is a ``DelayLine`` (order kept, optional jitter and loss, cut-offs). The release loop
+sleeps until the next due time minus ``gateway.spin_s`` and busy-waits the rest; the release
+error (release time - due time [s]) of every frame is kept.
 
 Faults on ``fault/<kind>`` that belong to the gateway (``delay`` and ``return-delay`` [s],
 ``link-cut`` [s, both directions], ``jitter`` [s], ``loss`` [probability], ``corrupt`` of frames
@@ -18,6 +20,7 @@ frame); the liveliness token is ``alive/gateway``.
 
 from __future__ import annotations
 
+import math
 import os
 import queue
 import select
@@ -30,9 +33,10 @@ from dataclasses import asdict
 from typing import Any
 
 import can
+import cantools
 import numpy as np
 
-from protocol.frames import FrameEncoder
+from protocol.frames import FrameEncoder, message, tick_stamp
 from protocol.link import (
     FaultAck,
     FaultCommand,
@@ -43,13 +47,15 @@ from protocol.link import (
     encode_batch,
     fault_target,
 )
-from protocol.timing import HEARTBEAT_PERIOD_S
+from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
 from rig.delayline import DelayLine
+from rig.stamps import TickClock
 
 RUNNING, STOPPING = 1, 2
 ECHO_WINDOW_S = 1.0
 LIVE_PERIOD_S = 1.0
 MAX_QUEUED_S = 0.5
+SYNC_ID = message("SYNC").frame_id
 
 
 def timing_stats_us(samples_s: array | list[float]) -> dict[str, float]:
@@ -70,11 +76,13 @@ class EchoTracker:
 
     Each sent frame is remembered by content for ``window_s`` [s]; a received frame matching a
     remembered one is that echo (consumed once). Backends without loop-back remember nothing.
+    O(1) per frame: the send times are kept per content, and swept once per window.
     """
 
     def __init__(self, loops_back: bool, window_s: float = ECHO_WINDOW_S) -> None:
         self.loops_back, self.window_s = loops_back, window_s
-        self._sent: deque[tuple[float, tuple[int, bytes, bool]]] = deque()
+        self._sent: dict[tuple[int, bytes, bool], deque[float]] = {}
+        self._swept = -math.inf
         self._lock = threading.Lock()
 
     @staticmethod
@@ -85,21 +93,28 @@ class EchoTracker:
         """Remember ``frame``, about to be sent at ``now`` [s] (call before sending)."""
         if self.loops_back:
             with self._lock:
-                self._sent.append((now, self._key(frame)))
+                self._sent.setdefault(self._key(frame), deque()).append(now)
 
     def is_echo(self, frame: can.Message, now: float) -> bool:
         """True (and forgotten) when ``frame`` is one of ours coming back."""
         if not self.loops_back:
             return False
-        key = self._key(frame)
+        oldest = now - self.window_s
         with self._lock:
-            while self._sent and self._sent[0][0] < now - self.window_s:
-                self._sent.popleft()
-            for i, (_, sent) in enumerate(self._sent):
-                if sent == key:
-                    del self._sent[i]
-                    return True
+            if now - self._swept > self.window_s:
+                self._sweep(oldest)
+                self._swept = now
+            times = self._sent.get(self._key(frame))
+            while times and times[0] < oldest:
+                times.popleft()
+            if times:
+                times.popleft()
+                return True
         return False
+
+    def _sweep(self, oldest: float) -> None:
+        for key in [k for k, times in self._sent.items() if not times or times[-1] < oldest]:
+            del self._sent[key]
 
 
 class Waker:
@@ -170,6 +185,9 @@ class Gateway:
         self.back: DelayLine[can.Message] = DelayLine(
             link["return_delay_s"], link["jitter_s"], link["loss"], link["seed"] + 1)
         self.spin_s = cfg["gateway"]["spin_s"]
+        self.stamped = link["release_from"] == "stamp"
+        self.rig_clock = TickClock(TS_S, link["stamp_max_age_s"])
+        self.answer_lag_s = array("d")
         self.echo = EchoTracker(cfg["bus"]["interface"] == "udp_multicast")
         self.counts: Counter[str] = Counter()
         self.release_error_s = {"forward": array("d"), "return": array("d")}
@@ -347,8 +365,23 @@ class Gateway:
 
     def _push_forward(self, frames: list[can.Message], now: float) -> None:
         for frame in frames:
-            self.forward.push(now, frame)
+            self.forward.push(self._forward_start(frame, now), frame)
         self.counts["down_frames"] += len(frames)
+
+    def _forward_start(self, frame: can.Message, now: float) -> float:
+        """When ``frame``'s forward delay starts: at the deadline of the tick it answers plus the
+        return delay (``release_from = "stamp"``, rig.stamps) when that is recent, else at its
+        arrival."""
+        if not self.stamped or (stamp := tick_stamp(frame)) is None:
+            return now
+        deadline = self.rig_clock.deadline_of(stamp, now)
+        if deadline is None:
+            self.counts["timed_from_arrival"] += 1
+            return now
+        start = min(deadline + self.back.delay, now)
+        self.answer_lag_s.append(now - start)
+        self.counts["timed_from_stamp"] += 1
+        return start
 
     def _from_bus(self, frame: can.Message, now: float) -> None:
         """One frame heard on the rig bus: skip our echoes, queue the rest for can/up, held from
@@ -356,11 +389,21 @@ class Gateway:
         if self.echo.is_echo(frame, now):
             self.counts["echoes_skipped"] += 1
             return
+        now = time.perf_counter()  # with time.time() below: this frame's age, not the batch's
         queued_s = time.time() - frame.timestamp if frame.timestamp else 0.0
         arrival = now - queued_s if 0.0 <= queued_s <= MAX_QUEUED_S else now
+        if frame.arbitration_id == SYNC_ID:
+            self._heard_sync(frame, arrival)
         with self._lock:
             self.back.push(arrival, frame)
             self.counts["rig_frames"] += 1
+
+    def _heard_sync(self, frame: can.Message, arrival: float) -> None:
+        try:
+            tick = int(message("SYNC").decode(bytes(frame.data), decode_choices=False)["Tick"])
+        except (ValueError, KeyError, cantools.database.DecodeError):
+            return
+        self.rig_clock.heard(tick, arrival)
 
     def _drain_bus(self, now: float) -> None:
         try:
@@ -475,5 +518,6 @@ class Gateway:
                               "all": timing_stats_us(list(errors["forward"])
                                                      + list(errors["return"]))},
             "down_latency": timing_stats_us(self.down_latency_s),
+            "answer_lag": timing_stats_us(self.answer_lag_s),
             "faults": list(self.faults),
         }

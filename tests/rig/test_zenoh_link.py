@@ -24,6 +24,7 @@ import zenoh
 
 from protocol.frames import FrameChecker, FrameEncoder, database, message
 from protocol.link import FaultCommand, LinkKeys, session_config
+from protocol.timing import TS_S
 from rig.faults import send_fault
 from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 
@@ -34,6 +35,7 @@ RATE_HZ = 500
 DRIVE_CMD = message("DRIVE_CMD").frame_id
 DRIVE_STATUS = message("DRIVE_STATUS")
 HEARTBEAT_GATEWAY = message("HEARTBEAT_GATEWAY").frame_id
+SYNC_ID = message("SYNC").frame_id
 DISABLED, ENABLED, FAULT = 0, 1, 2
 WATCHDOG = 1
 WATCHDOG_S = 0.2  # hil.toml timing.watchdog_s
@@ -373,3 +375,53 @@ def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(po
             "HEARTBEAT_GATEWAY"} <= set(names)
     assert names.count("SYNC") > 0.8 * RATE_HZ * span
     assert verdicts.count("ok") == len(frames), "every logged frame passes the E2E check"
+
+
+def answer_late_in_bursts(bus: can.BusABC, seconds: float, burst_ticks: int) -> int:
+    """A stalling controller: each SYNC heard through the link is answered with a DRIVE_CMD
+    stamped with its tick, but the answers go out in bursts every ``burst_ticks`` SYNCs (the
+    oldest ``burst_ticks`` ticks late). Returns the number of answers sent."""
+    encoder, queued, sent = FrameEncoder(), [], 0
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        frame = bus.recv(0.1)
+        if frame is None or frame.arbitration_id != SYNC_ID:
+            continue
+        queued.append(int.from_bytes(frame.data[2:6], "little"))
+        if len(queued) >= burst_ticks:
+            for tick in queued:
+                bus.send(encoder.encode("DRIVE_CMD", ThetaMRef=0.0, Enable=1,
+                                        SyncTick=tick & 0xFFFF))
+            sent += len(queued)
+            queued.clear()
+    return sent
+
+
+def test_a_late_command_is_released_one_round_trip_after_the_tick_it_answers(port, tmp_path):
+    """link.release_from = stamp (the default): answers sent up to 50 ms late are still taken
+    by the drive exactly forward delay + 1 tick after the tick they answer (timed from their
+    arrival, they would be taken 0-25 ticks later than that)."""
+    round_trip = round(FORWARD_DELAY_S / TS_S) + 1
+    gateway = start_gateway(port, tmp_path)
+    emulator = start_hil("emulator", "--quiet", "--duration", "14", "--trace",
+                         str(tmp_path / "truth.csv"), port=port, log=tmp_path / "emulator.log")
+    try:
+        console = console_bus(port)
+        try:
+            sent = answer_late_in_bursts(console, 8.0, burst_ticks=25)
+        finally:
+            console.shutdown()
+    finally:
+        assert stop(emulator) == 0
+        assert stop(gateway) == 0
+    assert sent > 2000
+    truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
+    stamp = truth["cmd_sync_tick"].astype(int)
+    taken = np.nonzero((np.diff(stamp) != 0) & (stamp[1:] >= 0))[0] + 1
+    lag = (truth["tick"][taken].astype(int) - stamp[taken]) % (1 << 16)
+    on_time = np.mean(lag == round_trip)
+    print(f"\n{len(taken)} commands taken: lag {np.percentile(lag, [5, 50, 95])} ticks,"
+          f" {on_time:.1%} exactly {round_trip}")
+    assert np.median(lag) == round_trip
+    assert on_time > 0.8, "host stalls of the gateway make a few late, not most"
+    assert lag.min() == round_trip, "no command taken before its round trip"

@@ -1,0 +1,57 @@
+"""Tick stamps on the link: the rig clock's tick times, so a command can be timed from its tick.
+
+A DRIVE_CMD carries the SYNC tick it answers (protocol.frames.tick_stamp). With
+``link.release_from = "stamp"`` the gateway starts a command's forward delay at that tick's
+deadline plus the return delay (when a controller on time would have sent it), not at the moment
+the command reached the gateway. Like a playout buffer, this keeps the round trip at its
+configured value whatever the controller host's scheduling does, as long as the command comes
+within ``link.stamp_max_age_s``; later ones are timed from their arrival.
+
+The deadlines come from the SYNCs heard on the rig bus: a SYNC is never sent before its deadline,
+so the smallest (heard − tick·Ts) of the last few seconds is the rig clock's phase here (plus the
+bus latency of the least late tick); a late tick does not move it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from protocol.frames import TICK_STAMP_MODULO
+
+PHASE_WINDOW_S = 5.0  # the phase is the minimum over the last one to two windows [s]
+RESTART_TICKS = 64  # a SYNC this many ticks behind the newest means the rig clock restarted
+
+
+class TickClock:
+    """The rig clock's tick deadlines in local time, learnt from the SYNCs heard."""
+
+    def __init__(self, ts_s: float, max_age_s: float) -> None:
+        self.ts_s, self.max_age_s = ts_s, max_age_s
+        self.newest: int | None = None
+        self._min_now = self._min_before = math.inf
+        self._window_start = -math.inf
+
+    def heard(self, tick: int, t: float) -> None:
+        """SYNC ``tick`` (the full count) was received at ``t`` [s]."""
+        if self.newest is not None and tick < self.newest - RESTART_TICKS:
+            self._min_now = self._min_before = math.inf  # the rig clock restarted
+            self.newest = None
+        if self.newest is None or tick > self.newest:
+            self.newest = tick
+        if t - self._window_start > PHASE_WINDOW_S:
+            self._min_before, self._min_now, self._window_start = self._min_now, math.inf, t
+        self._min_now = min(self._min_now, t - tick * self.ts_s)
+
+    @property
+    def phase_s(self) -> float:
+        """Local time of tick 0's deadline [s] (inf before the first SYNC)."""
+        return min(self._min_now, self._min_before)
+
+    def deadline_of(self, stamp: int, now: float) -> float | None:
+        """Local deadline [s] of the tick whose low 16 bits are ``stamp``, taken as the newest such
+        tick heard so far; None when unknown or more than ``max_age_s`` before ``now``."""
+        if self.newest is None:
+            return None
+        tick = self.newest - ((self.newest - stamp) % TICK_STAMP_MODULO)
+        deadline = self.phase_s + tick * self.ts_s
+        return deadline if 0.0 <= now - deadline <= self.max_age_s else None

@@ -1,0 +1,73 @@
+"""Delay fits in a worker process (controller.fitting): the job pickles and gives the same fit."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any
+
+import pytest
+
+from controller.core import ControllerCore
+from controller.fitting import FitRunner
+from tests.controller.sil import NOMINAL, load_cfg, simulate
+
+WANTED_FIT = 10  # take the 10th wanted fit of the first maneuver (well after motion onset)
+
+
+def first_maneuver_job() -> Any:
+    held: dict[str, Any] = {"wanted": 0}
+
+    def on_tick(k: int, core: ControllerCore) -> None:
+        sup = core.supervisor
+        if "job" not in held and sup.wants_fit:
+            held["wanted"] += 1
+            if held["wanted"] == WANTED_FIT:
+                held["job"] = sup.take_fit_job()
+
+    simulate(load_cfg(), replace(NOMINAL, moves=NOMINAL.moves[:1], t_end_s=3.0),
+             inline_fit=False, on_tick=on_tick)
+    return held["job"]
+
+
+class OneJob:
+    """The supervisor's side of FitRunner for one job: wants it once, records what comes back."""
+
+    def __init__(self, job: Any) -> None:
+        self.job, self.wants_fit, self.inline_fit = job, True, True
+        self.results: list[Any] = []
+
+    def take_fit_job(self) -> Any:
+        self.wants_fit = False
+        return self.job
+
+    def apply_fit_result(self, result: Any) -> None:
+        self.results.append(result)
+
+
+def test_a_fit_in_the_worker_process_equals_the_fit_in_this_one() -> None:
+    job = first_maneuver_job()
+    gen, here = job()
+    assert here.estimate.valid, "the job is taken after motion onset: it fits"
+    owner = OneJob(job)
+    runner = FitRunner(owner, "process")
+    assert owner.inline_fit is False, "the supervisor leaves its fits to the runner"
+    try:
+        end = time.monotonic() + 60.0  # spawning the worker imports numpy and scipy
+        while not owner.results and time.monotonic() < end:
+            runner.submit_if_wanted()
+            runner.poll()
+            time.sleep(0.01)
+    finally:
+        runner.close()
+    assert len(owner.results) == 1
+    gen_there, there = owner.results[0]
+    assert gen_there == gen
+    assert there.estimate == here.estimate
+    assert there.rel_residual == pytest.approx(here.rel_residual, rel=1e-12)
+    assert runner.stats()["fits"] == 1 and runner.stats()["runner"] == "process"
+
+
+def test_an_unknown_runner_is_refused() -> None:
+    with pytest.raises(ValueError, match="fit runner 'gpu'"):
+        FitRunner(OneJob(None), "gpu")
