@@ -21,8 +21,10 @@ PR_SET_TIMERSLACK = 29
 MCL_CURRENT, MCL_FUTURE = 1, 2
 
 
-def tune_for_realtime(priority: int = 0) -> list[str]:
-    """Lock memory, cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO.
+def tune_for_realtime(priority: int = 0, all_threads: bool = False) -> list[str]:
+    """Lock memory, cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO (for the
+    calling thread, or with ``all_threads`` for every thread of the process, e.g. the Zenoh
+    threads that feed it; threads and processes started later inherit it).
 
     Locking matters on hosts that page out cold memory (e.g. DAMON pageout): a page fault on the
     tick path stalls the clock for milliseconds. Returns what worked.
@@ -41,7 +43,12 @@ def tune_for_realtime(priority: int = 0) -> list[str]:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
             done.append(f"SCHED_FIFO {priority}")
         except (OSError, AttributeError):
-            pass
+            return done
+        for tid in os.listdir("/proc/self/task") if all_threads else ():
+            try:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            except OSError:
+                pass  # a thread that has ended since
     return done
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import can
@@ -37,6 +37,64 @@ def message(name: str) -> Message:
     return database().get_message_by_name(name)
 
 
+class Layout:
+    """The bit layout of one DBC message, compiled for fast packing (``Layout.of(frame_id)``).
+
+    Same arithmetic as cantools (raw = round((value - offset) / scale), value = raw · scale +
+    offset) on one little-endian integer, about 10x faster per frame; cantools stays the
+    reference (tests/protocol compare the two on every message) and reports errors.
+    """
+
+    __slots__ = ("message", "fields")
+
+    def __init__(self, msg: Message) -> None:
+        self.message = msg
+        self.fields = []
+        for sig in msg.signals:
+            if sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer:
+                raise ValueError(f"{msg.name}.{sig.name}: only little-endian integer signals")
+            self.fields.append((sig.name, sig.start, (1 << sig.length) - 1, sig.length,
+                                sig.is_signed, sig.scale, sig.offset, sig.minimum, sig.maximum))
+
+    @staticmethod
+    @cache
+    def of(frame_id: int) -> Layout:
+        return Layout(database().get_message_by_frame_id(frame_id))
+
+    def encode(self, values: dict[str, float]) -> bytearray:
+        """Pack ``values`` (every signal, DBC units); ValueError names a value out of range."""
+        bits = 0
+        for name, start, mask, length, signed, scale, offset, lo, hi in self.fields:
+            value = values[name]
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                return self._cantools_encode(values)  # it raises with cantools' message
+            raw = round((value - offset) / scale)
+            if signed:
+                if not -(1 << (length - 1)) <= raw < (1 << (length - 1)):
+                    return self._cantools_encode(values)
+            elif not 0 <= raw <= mask:
+                return self._cantools_encode(values)
+            bits |= (raw & mask) << start
+        return bytearray(bits.to_bytes(self.message.length, "little"))
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        """Signal values (DBC units, no choice names) of a frame of this message's length."""
+        bits = int.from_bytes(data, "little")
+        out = {}
+        for name, start, mask, length, signed, scale, offset, _, _ in self.fields:
+            raw = (bits >> start) & mask
+            if signed and raw >> (length - 1):
+                raw -= 1 << length
+            out[name] = raw * scale + offset
+        return out
+
+    def _cantools_encode(self, values: dict[str, float]) -> bytearray:
+        try:
+            return bytearray(self.message.encode(values, strict=True, scaling=True))
+        except cantools.database.EncodeError as err:
+            raise ValueError(f"{self.message.name}: {err}") from None
+
+
 class FrameEncoder:
     """Encodes the frames one node sends, keeping one alive counter per frame."""
 
@@ -50,10 +108,7 @@ class FrameEncoder:
         self._counters[msg.frame_id] = counter % e2e.COUNTER_MODULO
         values = {sig.name: 0 for sig in msg.signals}
         values.update(signals)
-        try:
-            data = bytearray(msg.encode(values, strict=True, scaling=True))
-        except cantools.database.EncodeError as err:
-            raise ValueError(f"{name}: {err}") from None
+        data = Layout.of(msg.frame_id).encode(values)
         e2e.protect(data, msg.frame_id, self._counters[msg.frame_id])
         return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
 
@@ -103,7 +158,7 @@ class FrameChecker:
         data = bytes(frame.data)
         if not e2e.crc_ok(data, msg.frame_id):
             return Checked("bad_crc", msg.name)
-        signals = msg.decode(data, decode_choices=False, scaling=True)
+        signals = Layout.of(msg.frame_id).decode(data)
         if not _in_range(msg, signals):
             return Checked("out_of_range", msg.name)
         tracker = self._trackers.setdefault(msg.frame_id, e2e.CounterTracker(self._max_delta))
@@ -166,7 +221,4 @@ def tick_stamp(frame: can.Message) -> int | None:
     if entry is None or frame.dlc != entry[0].length:
         return None
     msg, sig = entry
-    try:
-        return int(msg.decode(bytes(frame.data), decode_choices=False)[sig]) % TICK_STAMP_MODULO
-    except (ValueError, KeyError, cantools.database.DecodeError):
-        return None
+    return int(Layout.of(msg.frame_id).decode(bytes(frame.data))[sig]) % TICK_STAMP_MODULO

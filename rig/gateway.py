@@ -33,10 +33,9 @@ from dataclasses import asdict
 from typing import Any
 
 import can
-import cantools
 import numpy as np
 
-from protocol.frames import FrameEncoder, message, tick_stamp
+from protocol.frames import FrameEncoder, Layout, message, tick_stamp
 from protocol.link import (
     FaultAck,
     FaultCommand,
@@ -55,7 +54,11 @@ RUNNING, STOPPING = 1, 2
 ECHO_WINDOW_S = 1.0
 LIVE_PERIOD_S = 1.0
 MAX_QUEUED_S = 0.5
+UP_GATHER_S = 0.0003  # frames on the rig bus closer than this go up the link as one sample [s]
 SYNC_ID = message("SYNC").frame_id
+RELEASE_AFTER_DEADLINE_S = 0.0002  # a stamped command lands this long after its tick's deadline:
+# the drive takes it at the next tick, with most of a tick to spare for a late release [s]
+SYNC_LAYOUT = Layout.of(SYNC_ID)
 
 
 def timing_stats_us(samples_s: array | list[float]) -> dict[str, float]:
@@ -175,7 +178,10 @@ class Gateway:
 
     def __init__(self, cfg: dict[str, Any], bus: can.BusABC, session: Any,
                  log: Callable[[str], None] = print,
-                 on_second: Callable[[Gateway], None] | None = None) -> None:
+                 on_second: Callable[[Gateway], None] | None = None,
+                 bus_log: str | None = None) -> None:
+        """``bus_log``: a python-can log file (e.g. candump ``.log``) of every frame on the rig
+        bus, received or sent by the gateway (it hears them all anyway; flushed each second)."""
         link = cfg["link"]
         self.cfg, self.bus, self.session = cfg, bus, session
         self.log, self.on_second = log, on_second
@@ -188,6 +194,7 @@ class Gateway:
         self.stamped = link["release_from"] == "stamp"
         self.rig_clock = TickClock(TS_S, link["stamp_max_age_s"])
         self.answer_lag_s = array("d")
+        self.up_put_s = array("d")
         self.echo = EchoTracker(cfg["bus"]["interface"] == "udp_multicast")
         self.counts: Counter[str] = Counter()
         self.release_error_s = {"forward": array("d"), "return": array("d")}
@@ -201,10 +208,12 @@ class Gateway:
         self._corrupt: Counter[int] = Counter()
         self._frames = FrameEncoder()
         self._up_seq = 0
+        self._rig_heard_at = -math.inf
         self._stopping = False
         self._t0_perf = time.perf_counter()
         self._reader: threading.Thread | None = None
         self._declared: list[Any] = []
+        self._bus_log = can.Logger(bus_log) if bus_log else None
 
     @property
     def uptime_s(self) -> float:
@@ -259,6 +268,7 @@ class Gateway:
                     next_heartbeat = max(next_heartbeat + HEARTBEAT_PERIOD_S, now)
                 if now >= next_live:
                     next_live += LIVE_PERIOD_S
+                    self._flush_bus_log()
                     if self.on_second:
                         self.on_second(self)
                 self._sleep_until(min(d for d in (self._next_due(), next_heartbeat, next_live, end)
@@ -271,6 +281,8 @@ class Gateway:
             for entity in reversed(self._declared):
                 entity.undeclare()
             self._declared = []
+            if self._bus_log is not None:
+                self._bus_log.stop()
             self._waker.close()
 
     def _sleep_until(self, due: float) -> None:
@@ -290,8 +302,10 @@ class Gateway:
 
     def _next_due(self) -> float | None:
         with self._lock:
-            dues = [d for d in (self.forward.next_release(), self.back.next_release())
-                    if d is not None]
+            back = self.back.next_release()
+            if back is not None:
+                back = max(back, self._rig_heard_at + UP_GATHER_S)
+            dues = [d for d in (self.forward.next_release(), back) if d is not None]
             if self._down.holding:
                 dues.append(time.perf_counter() + self._down.hold_s / 2)
         return min(dues) if dues else None
@@ -303,7 +317,7 @@ class Gateway:
             for batch in self._down.expire(now):
                 self._push_forward(batch, now)
             forward = _pop_groups(self.forward, now)
-            back = _pop_groups(self.back, now)
+            back = _pop_groups(self.back, self._up_release_time(now))
         for due, frames in forward:
             for frame in frames:
                 self._maybe_corrupt(frame)
@@ -312,6 +326,8 @@ class Gateway:
                 self.release_error_s["forward"].append(t - due)
                 try:
                     self.bus.send(frame)
+                    frame.is_rx = False
+                    self._log_frame(frame, time.time())
                     self.counts["forwarded"] += 1
                 except can.CanError:
                     self.counts["bus_send_errors"] += 1
@@ -322,9 +338,16 @@ class Gateway:
             t = time.perf_counter()
             self.release_error_s["return"].extend(t - due for due, group in back for _ in group)
             self._up.put(encode_batch(self._up_seq, frames))
+            self.up_put_s.append(time.perf_counter() - t)
             self._up_seq += 1
             self.counts["returned"] += len(frames)
             self.counts["up_samples"] += 1
+
+    def _up_release_time(self, now: float) -> float:
+        """Release up to this due time: frames that reach the rig bus together (one tick's SYNC,
+        ENCODER and GAUGE) go up as one sample, so while the bus is busy (a frame in the last
+        UP_GATHER_S) only those due UP_GATHER_S ago go."""
+        return now if now - self._rig_heard_at >= UP_GATHER_S else now - UP_GATHER_S
 
     def _maybe_corrupt(self, frame: can.Message) -> None:
         if self._corrupt and self._corrupt[frame.arbitration_id] > 0:
@@ -339,6 +362,8 @@ class Gateway:
         self.echo.record(frame, now)
         try:
             self.bus.send(frame)
+            frame.is_rx = False
+            self._log_frame(frame, frame.timestamp)
         except can.CanError:
             self.counts["bus_send_errors"] += 1
         if up:
@@ -378,7 +403,7 @@ class Gateway:
         if deadline is None:
             self.counts["timed_from_arrival"] += 1
             return now
-        start = min(deadline + self.back.delay, now)
+        start = min(deadline + self.back.delay + RELEASE_AFTER_DEADLINE_S, now)
         self.answer_lag_s.append(now - start)
         self.counts["timed_from_stamp"] += 1
         return start
@@ -389,6 +414,7 @@ class Gateway:
         if self.echo.is_echo(frame, now):
             self.counts["echoes_skipped"] += 1
             return
+        self._log_frame(frame, frame.timestamp)
         now = time.perf_counter()  # with time.time() below: this frame's age, not the batch's
         queued_s = time.time() - frame.timestamp if frame.timestamp else 0.0
         arrival = now - queued_s if 0.0 <= queued_s <= MAX_QUEUED_S else now
@@ -396,14 +422,24 @@ class Gateway:
             self._heard_sync(frame, arrival)
         with self._lock:
             self.back.push(arrival, frame)
+            self._rig_heard_at = now
             self.counts["rig_frames"] += 1
 
+    def _log_frame(self, frame: can.Message, timestamp: float) -> None:
+        if self._bus_log is not None:
+            self._bus_log(can.Message(timestamp=timestamp, arbitration_id=frame.arbitration_id,
+                                      data=frame.data, is_extended_id=frame.is_extended_id,
+                                      channel=self.cfg["bus"]["channel"], is_rx=frame.is_rx,
+                                      check=False))
+
+    def _flush_bus_log(self) -> None:
+        file = getattr(self._bus_log, "file", None)
+        if file is not None:
+            file.flush()
+
     def _heard_sync(self, frame: can.Message, arrival: float) -> None:
-        try:
-            tick = int(message("SYNC").decode(bytes(frame.data), decode_choices=False)["Tick"])
-        except (ValueError, KeyError, cantools.database.DecodeError):
-            return
-        self.rig_clock.heard(tick, arrival)
+        if frame.dlc == SYNC_LAYOUT.message.length:
+            self.rig_clock.heard(int(SYNC_LAYOUT.decode(bytes(frame.data))["Tick"]), arrival)
 
     def _drain_bus(self, now: float) -> None:
         try:
@@ -519,5 +555,6 @@ class Gateway:
                                                      + list(errors["return"]))},
             "down_latency": timing_stats_us(self.down_latency_s),
             "answer_lag": timing_stats_us(self.answer_lag_s),
+            "up_put": timing_stats_us(self.up_put_s),
             "faults": list(self.faults),
         }

@@ -1,14 +1,15 @@
 """``hil run``: a scenario over the real bus and link, every process separate (DESIGN §5).
 
-Starts the gateway, the emulator (with its Zenoh fault listener), the controller (console site,
-through the ``zenoh`` interface) and the scripted console, records the rig bus to ``bus.log``,
-restarts the controller on a ``controller_restart`` event, stops everything (also on Ctrl-C,
-keeping what was recorded) and writes the run folder with the same metrics as ``hil sim``.
+Starts the gateway (which records the rig bus to ``bus.log``), the emulator (with its Zenoh
+fault listener), the controller (console site, through the ``zenoh`` interface) and the scripted
+console, restarts the controller on a ``controller_restart`` event, stops everything (also on
+Ctrl-C, keeping what was recorded) and writes the run folder with the same metrics as ``hil sim``.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -18,15 +19,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import can
-
-from protocol.bus import open_bus
 from protocol.link import LinkKeys, session_config, split_endpoints
 from protocol.security import LinkSecurity
 from rig.faults import wait_alive
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
+BACKGROUND_NICE = 10  # the scripted console yields the CPU to the loop
 STOP_TIMEOUT_S = 15.0
 
 
@@ -70,7 +69,6 @@ class Orchestrator:
     def run(self) -> RunState:
         import zenoh
 
-        recorder = BusRecorder(self.cfg["bus"], self.folder / "bus.log")
         self._start_rig()
         session = None
         try:
@@ -78,11 +76,9 @@ class Orchestrator:
                 split_endpoints(self.cfg["link"]["endpoint"]), listen=False,
                 connect_timeout_s=START_TIMEOUT_S, security=LinkSecurity.from_config(self.cfg)))
             if self._ready(session):
-                recorder.start()
                 self._play(session)
         finally:
             self._stop_all()
-            recorder.stop()
             if session is not None:
                 session.close()
         return self.state
@@ -90,14 +86,17 @@ class Orchestrator:
     def _spawn(self, name: str, *extra: str) -> Child:
         cmd = [sys.executable, "-m", "rig.cli.main", name, *self.base_args, *extra]
         log = open(self.folder / "logs" / f"{name}.log", "a")  # noqa: SIM115 - child owns it
-        child = Child(name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT),
-                      time.time())
+        nice = BACKGROUND_NICE if name == "console" else 0
+        child = Child(name, subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT,
+            preexec_fn=(lambda: os.nice(nice)) if nice else None), time.time())  # noqa: PLW1509
         self.state.children.append(child)
         return child
 
     def _start_rig(self) -> None:
         f = self.folder
-        self._spawn("gateway", "--quiet", "--summary", str(f / "gateway.json"))
+        self._spawn("gateway", "--quiet", "--summary", str(f / "gateway.json"),
+                    "--bus-log", str(f / "bus.log"))
         self._spawn("emulator", "--quiet", "--zenoh", "--trace", str(f / "truth.csv"),
                     "--summary", str(f / "emulator.json"))
 
@@ -157,36 +156,6 @@ class Orchestrator:
                 except subprocess.TimeoutExpired:
                     child.popen.kill()
                     child.popen.wait()
-
-
-class BusRecorder:
-    """Records the rig's local bus to a python-can log (candump ``.log``) in a thread."""
-
-    def __init__(self, bus_cfg: dict[str, Any], path: Path) -> None:
-        self.bus_cfg, self.path = bus_cfg, path
-        self.frames = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._record, daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(5)
-
-    def _record(self) -> None:
-        bus = open_bus(self.bus_cfg)
-        try:
-            with can.Logger(str(self.path)) as writer:
-                while not self._stop.is_set():
-                    frame = bus.recv(0.1)
-                    if frame is not None:
-                        writer.on_message_received(frame)
-                        self.frames += 1
-        finally:
-            bus.shutdown()
 
 
 def write_state(path: Path, state: RunState) -> None:

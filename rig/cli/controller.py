@@ -19,6 +19,7 @@ import can
 
 from controller.core import ControllerCore
 from controller.node import ControllerNode
+from emulator.clock import tune_for_realtime
 from protocol.bus import open_bus
 from protocol.link import LinkKeys, session_config, split_endpoints
 from protocol.operator import decode_ref, encode_telemetry
@@ -84,12 +85,14 @@ def run(args: argparse.Namespace) -> int:
     token = session.liveliness().declare_token(keys.alive("controller")) \
         if args.site == "rig" else None
     publisher = session.declare_publisher(keys.telemetry("controller"))
+    tuned = tune_for_realtime(cfg["controller"]["realtime_priority"], all_threads=True)
     node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference,
                           lambda values: publisher.put(encode_telemetry(values)), args.trace)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: node.stop())
     if not args.quiet:
-        print(f"controller ({args.site} site) on {bus.channel_info}; Ctrl-C stops", flush=True)
+        print(f"controller ({args.site} site) on {bus.channel_info} "
+              f"({', '.join(tuned) or 'default scheduling'}); Ctrl-C stops", flush=True)
     try:
         node.run(args.duration)
     finally:

@@ -24,6 +24,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
                               help="rig end of the Zenoh link: rig bus <-> Zenoh with link delays")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--bus-log", default=None, metavar="FILE",
+                   help="record every rig-bus frame to a python-can log (.log candump, .asc, ...)")
     p.add_argument("--summary", default=None, metavar="FILE",
                    help="write the final counters and timing as JSON")
     p.add_argument("--quiet", action="store_true", help="no live line (faults are still logged)")
@@ -79,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     if refusals:
         refusals.watch(session)
     bus = open_bus(cfg["bus"])
-    gateway = Gateway(cfg, bus, session, log=log, on_second=None if args.quiet else LiveLine())
+    gateway = Gateway(cfg, bus, session, log=log, on_second=None if args.quiet else LiveLine(),
+                      bus_log=args.bus_log)
     try:
         gateway.declare()
         tuned = tune_for_realtime(cfg["gateway"]["realtime_priority"])

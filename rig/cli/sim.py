@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,10 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.scenario)
+    # --set wins over the scenario's [config] (as in hil run, where it comes last)
+    cli = {key: config.parse_value(value) for key, _, value in
+           (item.partition("=") for item in args.overrides)}
+    scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
 
     def progress(stage: str, fraction: float) -> None:
         print(f"\r{scen.name} {stage}: {fraction * 100:5.1f} %", end="", file=sys.stderr,
