@@ -77,6 +77,8 @@ RULES: dict[str, tuple[type, Any]] = {
     "estimator.tau_max_s": (float, (0.01, 5.0)),
     "estimator.fit_every_ticks": (int, (1, 1000)),
     "controller.realtime_priority": (int, (0, 99)),
+    "sil.stall_rate_hz": (float, (0.0, 500.0)),
+    "sil.stall_mean_s": (float, (0.0, 1.0)),
     "estimator.fit_runner": (str, ("process", "thread", "inline")),
     "estimator.cond_max": (float, POS),
     "estimator.onset_threshold_lsb": (float, (0.5, 1000.0)),

@@ -52,6 +52,32 @@ class SimResult:
         return self.trace["t_s"][-1] / self.wall_s if self.wall_s > 0 else float("inf")
 
 
+class HostStalls:
+    """The bus run's host stalls, for SIL: at ``rate_hz`` the link's forward release stops for
+    an exponential time of mean ``mean_s`` [s]; the set points due meanwhile reach the drive
+    together when it ends (the drive takes the newest). ``rate_hz = 0``: none (the default)."""
+
+    def __init__(self, rate_hz: float, mean_s: float, seed: int) -> None:
+        self._p = rate_hz * TS_S
+        self._mean_ticks = mean_s / TS_S
+        self._rng = np.random.default_rng(seed)
+        self._until = -1
+        self.stalled_ticks = 0
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any]) -> HostStalls:
+        s = cfg["sil"]
+        return cls(s["stall_rate_hz"], s["stall_mean_s"], cfg["link"]["seed"] + 7)
+
+    def holds(self, k: int) -> bool:
+        """True when tick ``k``'s due set points are held back."""
+        if k >= self._until and self._p > 0 and self._rng.random() < self._p:
+            self._until = k + 1 + int(self._rng.exponential(self._mean_ticks))
+        held = k < self._until
+        self.stalled_ticks += held
+        return held
+
+
 class _Rig:
     """Plant, sensors and drive of the emulator, advanced one tick at a time."""
 
@@ -90,6 +116,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)
     forward: DelayLine[float] = DelayLine(d_fwd + 1)
     back: DelayLine[tuple[float, float]] = DelayLine(d_ret)
+    stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)
     reference = [scenario.reference(k * TS_S) for k in range(n)]
     rows: list[tuple] = []
@@ -114,7 +141,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             u = core.coast()
         step_ns[k] = clock() - t0
         forward.push(k, u)
-        due = forward.pop_due(k)
+        due = [] if stalls.holds(k) else forward.pop_due(k)
         plant = rig.plant
         row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
                plant.theta_t)
