@@ -62,6 +62,17 @@ class ControllerCore:
             self.supervisor.tick += 1
         return self._u
 
+    def fill(self, r_tip_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
+        """A tick whose sensors never came, with stand-in sensors (interpolated by the caller):
+        the model advances with the held output, and the supervisor sees the stand-ins with that
+        held output, which is what the drive applied for it (nothing was sent for that tick), so
+        the estimators' time axis stays the plant's. Returns θm* (nan before the first step)."""
+        if self._u != self._u:
+            return self._u
+        self.smith.coast()
+        self._sup_step(r_tip_rad, theta_m_rad, gauge_nm, self._u)
+        return self._u
+
     def hold(self) -> float:
         """The set point to send when the sensors are stale: the last output, nothing updated
         (nan before the first :meth:`step`: send nothing then)."""

@@ -3,8 +3,10 @@
 Event driven: each tick's ENCODER + GAUGE pair (matched by their Tick) is one controller step, and
 its DRIVE_CMD goes out at once, so the controller adds no clock phase of its own to the loop. When
 the sensors go stale (none for ``timing.sensor_stale_s``) it keeps sending its held output every
-Ts and reports it. The Enable / FaultReset bits come from the drive state in DRIVE_STATUS
-(controller.commander). Delay fits run beside the tick loop (controller.fitting).
+Ts and reports it. Ticks whose sensors never came are filled with interpolated sensors (gaps up to
+MAX_FILL_TICKS) or coasted (longer), so the estimators keep the plant's time axis. The Enable /
+FaultReset bits come from the drive state in DRIVE_STATUS (controller.commander). Delay fits run
+beside the tick loop (controller.fitting).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ TRACE_COLUMNS = (
 TELEMETRY_EVERY = 10
 TICK_MODULO = 1 << 16  # ENCODER/GAUGE carry the low 16 bits of the SYNC tick
 MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
+MAX_FILL_TICKS = 50  # gaps up to this (0.1 s) are filled with interpolated sensors, longer coasted
 
 
 class ControllerNode:
@@ -56,7 +59,8 @@ class ControllerNode:
         self._pending: dict[int, dict[str, float]] = {}
         self._sync_tick, self._sync_at = 0, time.monotonic()
         self._last_tick: int | None = None
-        self.coasted = 0
+        self.coasted = self.filled = 0
+        self._last_sample = (0.0, 0.0)
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
         self.steps = self.stale_sends = self.clamped = 0
@@ -84,7 +88,7 @@ class ControllerNode:
 
     def snapshot(self) -> dict[str, Any]:
         return {"steps": self.steps, "stale_sends": self.stale_sends, "clamped": self.clamped,
-                "coasted_ticks": self.coasted,
+                "coasted_ticks": self.coasted, "filled_ticks": self.filled,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
                 "telemetry": self.core.telemetry(), "lock_events": self.core.lock_events,
@@ -116,15 +120,17 @@ class ControllerNode:
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
         """One controller step on the sensors of ``tick``; ticks that never came are coasted
         first, so the predictor's history stays on the plant's time axis."""
+        r = self.reference()
         if self._last_tick is not None:
             gap = (tick - self._last_tick - 1) % TICK_MODULO
             if gap >= TICK_MODULO - 8:
                 return  # an old pair arriving late: already coasted over
-            if 0 < gap <= MAX_COAST_TICKS:
+            if 0 < gap <= MAX_FILL_TICKS:
+                self._fill(gap, r, theta_m, gauge)
+            elif 0 < gap <= MAX_COAST_TICKS:
                 self.core.coast(gap)
                 self.coasted += gap
-        self._last_tick = tick
-        r = self.reference()
+        self._last_tick, self._last_sample = tick, (theta_m, gauge)
         start = time.perf_counter_ns()
         u = self.core.step(r, theta_m, gauge)
         step_us = (time.perf_counter_ns() - start) / 1e3
@@ -139,6 +145,15 @@ class ControllerNode:
             if self.publish and self.steps % TELEMETRY_EVERY == 0:
                 self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
                               "stale": self._stale, "steps": self.steps})
+
+    def _fill(self, gap: int, r: float, theta_m: float, gauge: float) -> None:
+        """``gap`` ticks before this one never came: fill them with sensors interpolated between
+        the last pair and this one (controller.core.fill)."""
+        theta_0, gauge_0 = self._last_sample
+        for i in range(1, gap + 1):
+            w = i / (gap + 1)
+            self.core.fill(r, theta_0 + w * (theta_m - theta_0), gauge_0 + w * (gauge - gauge_0))
+        self.filled += gap
 
     def _keep_alive(self, now: float, idle: bool) -> None:
         """Heartbeat; and the held output while the sensors are stale, which they are only when

@@ -1,0 +1,59 @@
+"""Sensor ticks that never reach the controller process (controller.node): short gaps are filled
+with interpolated sensors so the estimators keep the plant's time axis; coasting over them
+instead shifts every later sample and biases τ. The node runs on a real python-can bus
+(virtual: nobody listens); the loop around it is the SIL plant with the link delay."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import can
+import numpy as np
+import pytest
+
+import controller.node as node_module
+from controller.core import ControllerCore
+from controller.node import ControllerNode
+from emulator.plant import FlexibleLinkPlant, PlantParams
+from emulator.sensors import Encoder, GaugeAmplifier
+from protocol.timing import TS_S as TS
+from tests.controller.sil import load_cfg
+
+TAU_LINK_S = 0.46
+GAP_EVERY, GAP_TICKS = 40, 5  # one 10 ms hole in the sensor stream every 80 ms
+
+
+def first_tau_lock(monkeypatch: pytest.MonkeyPatch, max_fill_ticks: int) -> tuple[float, int]:
+    monkeypatch.setattr(node_module, "MAX_FILL_TICKS", max_fill_ticks)
+    cfg = load_cfg(estimator__fit_runner="inline")
+    plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS)
+    plant.reset()
+    enc, gauge = Encoder.from_config(cfg), GaugeAmplifier.from_config(cfg)
+    bus = can.Bus(interface="virtual", channel="gaps", receive_own_messages=False)
+    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=lambda: 0.0)
+    line: deque[float] = deque([0.0] * (1 + round(TAU_LINK_S / TS)))
+    try:
+        for k in range(round(3.0 / TS)):
+            node.reference = (lambda: 0.5) if k * TS >= 0.2 else (lambda: 0.0)
+            if k % GAP_EVERY >= GAP_TICKS or k < GAP_EVERY:
+                node._step(k, enc.read(plant.theta_m), gauge.read(plant.gauge_torque)[0], 0.0)
+            held = node.core.hold()
+            line.append(0.0 if held != held else held)
+            plant.step(line.popleft())
+            gauge.advance(TS)
+    finally:
+        node.fits.close()
+        bus.shutdown()
+    lock = next(e for e in node.core.lock_events if e["kind"] == "tau")
+    return lock["value"], node.filled
+
+
+def test_filled_gaps_keep_tau_on_the_round_trip(monkeypatch) -> None:
+    round_trip = (round(TAU_LINK_S / TS) + 1) * TS
+    tau, filled = first_tau_lock(monkeypatch, max_fill_ticks=50)
+    assert filled > 0
+    assert tau == pytest.approx(round_trip, rel=5e-3)
+    tau_coasted, _ = first_tau_lock(monkeypatch, max_fill_ticks=0)
+    print(f"\nτ lock: filled {tau:.4f} s, coasted {tau_coasted:.4f} s, round trip {round_trip} s")
+    assert abs(tau_coasted - round_trip) > 3 * abs(tau - round_trip), "what filling prevents"
+    assert np.isfinite(tau_coasted)
