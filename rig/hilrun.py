@@ -9,11 +9,14 @@ from typing import Any
 
 import numpy as np
 
-from protocol.frames import bits_on_wire
+from protocol.frames import bits_on_wire, choice_values
+from protocol.timing import TS_S
 from rig import hiltrace, report, runfolder
 from rig import metrics as M
 from rig.run import Orchestrator, RunState, write_state
 from rig.scenario import Scenario
+
+ENABLED = choice_values("DRIVE_STATUS", "State")["ENABLED"]
 
 
 def run(scenario: Scenario, base_cfg: dict[str, Any], config_path: str, overrides: list[str],
@@ -73,13 +76,35 @@ def evaluate(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunSt
 def _timing(folder: Path, trace: dict[str, np.ndarray]) -> dict[str, Any]:
     lateness = _read_json(folder / "emulator.json").get("lateness", {})
     steps = trace["controller_step_us"][~np.isnan(trace["controller_step_us"])]
-    release = _read_json(folder / "gateway.json").get("release_error", {}).get("all", {})
+    gateway = _read_json(folder / "gateway.json")
+    release = gateway.get("release_error", {}).get("all", {})
+    answer = gateway.get("answer_lag", {})
     return {"tick_lateness_p50_us": lateness.get("p50_us"),
             "tick_lateness_p99_us": lateness.get("p99_us"),
             "tick_lateness_max_us": lateness.get("max_us"),
             "late_ticks": lateness.get("late_ticks"),
             "controller_step_p99_us": float(np.percentile(steps, 99)) if steps.size else None,
-            "loop_latency_p99_ms": (release.get("p99_us") or 0.0) / 1000 if release else None}
+            "loop_latency_p99_ms": (release.get("p99_us") or 0.0) / 1000 if release else None,
+            "controller_answer_p50_ms": _ms(answer.get("p50_us")),
+            "controller_answer_p99_ms": _ms(answer.get("p99_us")),
+            **_round_trip_figures(trace)}
+
+
+def _ms(us: float | None) -> float | None:
+    return None if us is None else us / 1000
+
+
+def _round_trip_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """How faithful the link was: the share of enabled ticks whose applied set point had the
+    configured round trip (to half a tick), and the p99 / max of its excess [ms]."""
+    enabled = (trace["drive_state"] == ENABLED) & np.isfinite(trace["round_trip_s"])
+    if not enabled.any():
+        return {"round_trip_on_time_pct": None, "round_trip_excess_p99_ms": None,
+                "round_trip_excess_max_ms": None}
+    excess = trace["round_trip_s"][enabled] - trace["tau_truth"][enabled]
+    return {"round_trip_on_time_pct": float(np.mean(np.abs(excess) < TS_S / 2) * 100),
+            "round_trip_excess_p99_ms": float(np.percentile(excess, 99) * 1000),
+            "round_trip_excess_max_ms": float(excess.max() * 1000)}
 
 
 def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from protocol.frames import TICK_STAMP_MODULO
 from protocol.timing import TS_S
 
 CONTROLLER_COLUMNS = {
@@ -47,7 +48,8 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
            "theta_m_rad": truth["theta_m_rad"][keep], "theta_t_rad": truth["theta_t_rad"][keep],
            "gauge_true_nm": truth["gauge_true_nm"][keep],
            "gauge_meas_nm": truth["gauge_meas_nm"][keep], "encoder_rad": truth["encoder_rad"][keep],
-           "payload_kg": truth["payload_kg"][keep], "drive_state": truth["drive_state"][keep]}
+           "payload_kg": truth["payload_kg"][keep], "drive_state": truth["drive_state"][keep],
+           "round_trip_s": _applied_round_trip(ticks, truth.get("cmd_sync_tick"), keep)}
     index = {int(k): i for i, k in enumerate(ticks)}
     for name in CONTROLLER_COLUMNS:
         out[name] = np.full(len(ticks), np.nan)
@@ -68,6 +70,18 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
     out["mu_truth"] = np.full(len(ticks), cfg["drive"]["mu_s"])
     out["tau_truth"] = _round_trip(out["t_s"], cfg, delay_changes)
     return out
+
+
+def _applied_round_trip(ticks: np.ndarray, stamps: np.ndarray | None, keep: np.ndarray
+                        ) -> np.ndarray:
+    """Round trip [s] of the set point the drive applied at each tick: its tick minus the tick
+    the DRIVE_CMD answered (its SyncTick stamp, low 16 bits); nan before the first command."""
+    if stamps is None:
+        return np.full(len(ticks), np.nan)
+    stamp = stamps[keep].astype(int)
+    lag = ((ticks - stamp) % TICK_STAMP_MODULO).astype(float)
+    lag[stamp < 0] = np.nan
+    return lag * TS_S
 
 
 def _fill_forward(out: dict[str, np.ndarray], names: tuple[str, ...]) -> None:

@@ -71,3 +71,15 @@ def test_echoes_are_consumed_once_even_when_identical_frames_repeat() -> None:
     echo.record(frame, 1.0)
     assert not echo.is_echo(frame, 2.5), "forgotten after the window"
     assert not EchoTracker(loops_back=False).is_echo(frame, 0.0)
+
+
+def test_the_applied_round_trip_is_read_from_the_stamps_across_the_16_bit_wrap() -> None:
+    import numpy as np
+
+    from rig.hiltrace import _applied_round_trip
+
+    ticks = np.array([65540, 65541, 65542, 65543])
+    stamps = np.array([-1, 65541 - 231, 65541 - 231, (65543 - 231) & 0xFFFF])
+    got = _applied_round_trip(ticks, stamps, np.ones(4, dtype=bool))
+    assert np.isnan(got[0])
+    assert got[1:] == pytest.approx([231 * TS, 232 * TS, 231 * TS])
