@@ -28,7 +28,7 @@ import threading
 import time
 from array import array
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from typing import Any
 
@@ -54,6 +54,7 @@ RUNNING, STOPPING = 1, 2
 ECHO_WINDOW_S = 1.0
 LIVE_PERIOD_S = 1.0
 MAX_QUEUED_S = 0.5
+MAX_TIMING_SAMPLES = 1 << 20  # per figure: 8 MB, the last ~9 min of return-path frames
 UP_GATHER_S = 0.0003  # frames on the rig bus closer than this go up the link as one sample [s]
 SYNC_ID = message("SYNC").frame_id
 RELEASE_AFTER_DEADLINE_S = 0.0002  # a stamped command lands this long after its tick's deadline:
@@ -61,8 +62,34 @@ RELEASE_AFTER_DEADLINE_S = 0.0002  # a stamped command lands this long after its
 SYNC_LAYOUT = Layout.of(SYNC_ID)
 
 
-def timing_stats_us(samples_s: array | list[float]) -> dict[str, float]:
+class RecentSamples:
+    """Timing samples [s]: the most recent ``cap`` of them (the oldest half goes when full), so a
+    gateway that runs for days keeps bounded memory; ``total`` counts every sample."""
+
+    __slots__ = ("values", "total", "cap")
+
+    def __init__(self, cap: int = MAX_TIMING_SAMPLES) -> None:
+        self.values, self.total, self.cap = array("d"), 0, cap
+
+    def append(self, value: float) -> None:
+        self.values.append(value)
+        self.total += 1
+        if len(self.values) >= self.cap:
+            del self.values[: self.cap // 2]
+
+    def extend(self, values: Iterable[float]) -> None:
+        for value in values:
+            self.append(value)
+
+    def since(self, total: int) -> array:
+        """The samples after the first ``total`` (as many of them as are kept)."""
+        return self.values[max(0, len(self.values) - (self.total - total)):]
+
+
+def timing_stats_us(samples_s: RecentSamples | array | list[float]) -> dict[str, float]:
     """Count, p50, p99 and max of time samples [s] in microseconds, and the fraction > 1 ms."""
+    if isinstance(samples_s, RecentSamples):
+        samples_s = samples_s.values
     a = np.frombuffer(samples_s, dtype=float) if isinstance(samples_s, array) else \
         np.asarray(samples_s, dtype=float)
     if a.size == 0:
@@ -193,12 +220,12 @@ class Gateway:
         self.spin_s = cfg["gateway"]["spin_s"]
         self.stamped = link["release_from"] == "stamp"
         self.rig_clock = TickClock(TS_S, link["stamp_max_age_s"])
-        self.answer_lag_s = array("d")
-        self.up_put_s = array("d")
+        self.answer_lag_s = RecentSamples()
+        self.up_put_s = RecentSamples()
         self.echo = EchoTracker(cfg["bus"]["interface"] == "udp_multicast")
         self.counts: Counter[str] = Counter()
-        self.release_error_s = {"forward": array("d"), "return": array("d")}
-        self.down_latency_s = array("d")
+        self.release_error_s = {"forward": RecentSamples(), "return": RecentSamples()}
+        self.down_latency_s = RecentSamples()
         self.faults: list[dict[str, Any]] = []
         self._down = SequenceTracker[list[can.Message]]()
         self._lock = threading.Lock()
@@ -551,8 +578,8 @@ class Gateway:
             "down_sequence": self._down.stats.as_dict(),
             "release_error": {"forward": timing_stats_us(errors["forward"]),
                               "return": timing_stats_us(errors["return"]),
-                              "all": timing_stats_us(list(errors["forward"])
-                                                     + list(errors["return"]))},
+                              "all": timing_stats_us(list(errors["forward"].values)
+                                                     + list(errors["return"].values))},
             "down_latency": timing_stats_us(self.down_latency_s),
             "answer_lag": timing_stats_us(self.answer_lag_s),
             "up_put": timing_stats_us(self.up_put_s),

@@ -49,8 +49,8 @@ class LiveLine:
     def __call__(self, gw: Gateway) -> None:
         p99 = {}
         for direction, samples in gw.release_error_s.items():
-            new = samples[self._seen[direction]:]
-            self._seen[direction] = len(samples)
+            new = samples.since(self._seen[direction])
+            self._seen[direction] = samples.total
             p99[direction] = timing_stats_us(new)["p99_us"]
         c = gw.counts
         print(f"t={gw.uptime_s:7.2f}s  down {c['down_frames']} -> rig "

@@ -1,4 +1,5 @@
-"""The gateway's view of the rig clock (rig.stamps) and its echo filter, on plain numbers."""
+"""The gateway's view of the rig clock (rig.stamps), its echo filter and timing samples, on plain
+numbers."""
 
 from __future__ import annotations
 
@@ -83,3 +84,16 @@ def test_the_applied_round_trip_is_read_from_the_stamps_across_the_16_bit_wrap()
     got = _applied_round_trip(ticks, stamps, np.ones(4, dtype=bool))
     assert np.isnan(got[0])
     assert got[1:] == pytest.approx([231 * TS, 232 * TS, 231 * TS])
+
+
+def test_timing_samples_stay_bounded_and_live_lines_see_only_new_ones() -> None:
+    from rig.gateway import RecentSamples, timing_stats_us
+
+    samples = RecentSamples(cap=1000)
+    for i in range(10_000):
+        samples.append(i * 1e-6)
+    assert len(samples.values) < 1000 and samples.total == 10_000
+    assert timing_stats_us(samples)["max_us"] == pytest.approx(9999.0)
+    seen = samples.total
+    samples.extend([1.0, 2.0])
+    assert list(samples.since(seen)) == [1.0, 2.0]
