@@ -516,8 +516,9 @@ class ExactDelayEstimator:
             self.excited = True
 
     def fit_job(self) -> Callable[[], FitOutcome]:
-        """A closure over a snapshot (copies) of the samples and the warm start that runs the fit
-        of all samples so far in any thread; install its outcome with :meth:`apply`."""
+        """A picklable callable over a snapshot (copies) of the samples and the warm start that
+        runs the fit of all samples so far in any thread or process; install its outcome with
+        :meth:`apply`."""
         if not self.excited:
             return _not_excited
         u = np.array(self._ref) - self._ref[0]

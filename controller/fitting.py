@@ -58,7 +58,7 @@ class FitRunner:
         if runner == "process":
             self._future = self._pool.submit(_warm_up)
         self.durations_s: list[float] = []
-        self.skipped = 0
+        self.skipped = self.failures = 0
 
     def submit_if_wanted(self) -> None:
         """Start the wanted fit unless one is running (then the next wanted one catches up)."""
@@ -72,15 +72,31 @@ class FitRunner:
             self._future = self._pool.submit(_timed, job)
 
     def poll(self) -> None:
-        """Apply a finished fit (tick thread)."""
+        """Apply a finished fit (tick thread). A worker that failed (a crashed process, an error
+        in the fit) is reported once and the fits go inline from then on."""
         if self._future is not None and self._future.done():
-            outcome = self._future.result()
-            self._future = None
+            future, self._future = self._future, None
+            try:
+                outcome = future.result()
+            except Exception as err:  # noqa: BLE001 - any failure of the worker
+                self._fall_back(err)
+                return
             if outcome is None:
                 return  # the warm-up
             result, elapsed = outcome
             self.durations_s.append(elapsed)
             self.supervisor.apply_fit_result(result)
+
+    def _fall_back(self, err: BaseException) -> None:
+        print(f"controller: delay fits in the {self.runner} worker failed "
+              f"({type(err).__name__}: {err}); fitting inline from now on", file=sys.stderr,
+              flush=True)
+        self.failures += 1
+        self.runner, self.offloaded = "inline", False
+        self.supervisor.inline_fit = True
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     def _poll_warm_up(self) -> bool:
         """True when nothing is running any more (a finished fit is applied first)."""
@@ -91,7 +107,8 @@ class FitRunner:
         import numpy as np
 
         d = np.array(self.durations_s) * 1e3
-        base = {"runner": self.runner, "fits": int(d.size), "skipped": self.skipped}
+        base = {"runner": self.runner, "fits": int(d.size), "skipped": self.skipped,
+                "failures": self.failures}
         if d.size == 0:
             return base
         return {**base, "p50_ms": float(np.median(d)), "max_ms": float(d.max())}

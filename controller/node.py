@@ -35,6 +35,7 @@ TRACE_COLUMNS = (
     "tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio",
     "omega_locked", "tau_locked", "identifying", "step_us", "stale", "core_tick",
 )
+SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
 TICK_MODULO = 1 << 16  # ENCODER/GAUGE carry the low 16 bits of the SYNC tick
 MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
@@ -80,7 +81,8 @@ class ControllerNode:
                 if frame is not None:
                     self._handle(frame, now)
                 self.fits.poll()
-                self._keep_alive(now, idle=frame is None)
+                self._keep_alive(now, idle=frame is None
+                                 or frame.arbitration_id not in SENSOR_FRAME_IDS)
         finally:
             self.fits.close()
             if self.trace:
@@ -118,8 +120,9 @@ class ControllerNode:
             self._sync_tick, self._sync_at = int(sig["Tick"]), now
 
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
-        """One controller step on the sensors of ``tick``; ticks that never came are coasted
-        first, so the predictor's history stays on the plant's time axis."""
+        """One controller step on the sensors of ``tick``; ticks that never came are filled
+        (short gaps) or coasted first, so the model and the estimators stay on the plant's time
+        axis."""
         r = self.reference()
         if self._last_tick is not None:
             gap = (tick - self._last_tick - 1) % TICK_MODULO
@@ -157,8 +160,8 @@ class ControllerNode:
 
     def _keep_alive(self, now: float, idle: bool) -> None:
         """Heartbeat; and the held output while the sensors are stale, which they are only when
-        nothing waits to be read (``idle``): after a stall of this process, the sensors queued
-        meanwhile are stepped first (a held output stamped later would hold them back)."""
+        no sensor frame waits to be read (``idle``): after a stall of this process, the sensors
+        queued meanwhile are stepped first (a held output stamped later would hold them back)."""
         if idle and now - self._last_sensor > self.stale_s and now - self._last_sent >= TS_S:
             self._stale = True
             held = self.core.hold()

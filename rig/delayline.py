@@ -33,15 +33,28 @@ class DelayLine(Generic[T]):
         """Drop every item pushed in [now, now + duration)."""
         self._cut_until = now + duration
 
-    def push(self, now: float, item: T) -> None:
+    def push(self, now: float, item: T, start: float | None = None) -> float | None:
+        """Queue ``item`` arriving at ``now``, its delay counted from ``start`` (default: now);
+        returns its release time, None when it is dropped (loss, or arriving during a cut)."""
         self.pushed += 1
         if now < self._cut_until or (self.loss > 0 and self._rng.random() < self.loss):
             self.dropped += 1
-            return
+            return None
         extra = self._rng.uniform(0.0, self.jitter) if self.jitter > 0 else 0.0
-        release = max(now + self.delay + extra, self._last_release)
+        release = max((now if start is None else start) + self.delay + extra, self._last_release)
         self._last_release = release
         self._queue.append((release, item))
+        return release
+
+    def group_end(self, gap: float) -> float | None:
+        """Release time of the last item of the head group: items whose release times are less
+        than ``gap`` apart from the one before (None when empty)."""
+        end = None
+        for release, _ in self._queue:
+            if end is not None and release - end >= gap:
+                break
+            end = release
+        return end
 
     def pop_due(self, now: float) -> list[T]:
         """Items whose release time has come, oldest first."""

@@ -6,7 +6,7 @@ delay counts from the deadline of the tick it answers, rig.stamps, unless
 then published on ``can/up`` (everything due at one release goes out as one sample). Each
 direction is a ``DelayLine`` (order kept, optional jitter and loss, cut-offs). The release loop
 sleeps until the next due time minus ``gateway.spin_s`` and busy-waits the rest; the release
-error (release time - due time [s]) of every frame is kept.
+error (release time - due time [s]) of the last 2^20 frames of each direction is kept.
 
 Faults on ``fault/<kind>`` that belong to the gateway (``delay`` and ``return-delay`` [s],
 ``link-cut`` [s, both directions], ``jitter`` [s], ``loss`` [probability], ``corrupt`` of frames
@@ -55,7 +55,8 @@ ECHO_WINDOW_S = 1.0
 LIVE_PERIOD_S = 1.0
 MAX_QUEUED_S = 0.5
 MAX_TIMING_SAMPLES = 1 << 20  # per figure: 8 MB, the last ~9 min of return-path frames
-UP_GATHER_S = 0.0003  # frames on the rig bus closer than this go up the link as one sample [s]
+UP_GATHER_S = 0.0003  # frames due closer than this go up the link as one sample [s]
+UP_MAX_HOLD_S = 0.002  # ... but none waits for its group longer than this [s]
 SYNC_ID = message("SYNC").frame_id
 RELEASE_AFTER_DEADLINE_S = 0.0002  # a stamped command lands this long after its tick's deadline:
 # the drive takes it at the next tick, with most of a tick to spare for a late release [s]
@@ -235,12 +236,13 @@ class Gateway:
         self._corrupt: Counter[int] = Counter()
         self._frames = FrameEncoder()
         self._up_seq = 0
-        self._rig_heard_at = -math.inf
+        self._last_stamped_start = -math.inf
         self._stopping = False
         self._t0_perf = time.perf_counter()
         self._reader: threading.Thread | None = None
         self._declared: list[Any] = []
         self._bus_log = can.Logger(bus_log) if bus_log else None
+        self._log_lock = threading.Lock()
 
     @property
     def uptime_s(self) -> float:
@@ -329,10 +331,8 @@ class Gateway:
 
     def _next_due(self) -> float | None:
         with self._lock:
-            back = self.back.next_release()
-            if back is not None:
-                back = max(back, self._rig_heard_at + UP_GATHER_S)
-            dues = [d for d in (self.forward.next_release(), back) if d is not None]
+            dues = [d for d in (self.forward.next_release(), self._up_group_due())
+                    if d is not None]
             if self._down.holding:
                 dues.append(time.perf_counter() + self._down.hold_s / 2)
         return min(dues) if dues else None
@@ -344,7 +344,8 @@ class Gateway:
             for batch in self._down.expire(now):
                 self._push_forward(batch, now)
             forward = _pop_groups(self.forward, now)
-            back = _pop_groups(self.back, self._up_release_time(now))
+            due = self._up_group_due()
+            back = _pop_groups(self.back, now) if due is not None and due <= now else []
         for due, frames in forward:
             for frame in frames:
                 self._maybe_corrupt(frame)
@@ -370,11 +371,14 @@ class Gateway:
             self.counts["returned"] += len(frames)
             self.counts["up_samples"] += 1
 
-    def _up_release_time(self, now: float) -> float:
-        """Release up to this due time: frames that reach the rig bus together (one tick's SYNC,
-        ENCODER and GAUGE) go up as one sample, so while the bus is busy (a frame in the last
-        UP_GATHER_S) only those due UP_GATHER_S ago go."""
-        return now if now - self._rig_heard_at >= UP_GATHER_S else now - UP_GATHER_S
+    def _up_group_due(self) -> float | None:
+        """When the head group of the return line goes up as one sample (call under the lock):
+        UP_GATHER_S after the last of the frames due less than UP_GATHER_S apart (one tick's
+        SYNC, ENCODER and GAUGE), at most UP_MAX_HOLD_S after the first."""
+        end = self.back.group_end(UP_GATHER_S)
+        if end is None:
+            return None
+        return min(end + UP_GATHER_S, self.back.next_release() + UP_MAX_HOLD_S)
 
     def _maybe_corrupt(self, frame: can.Message) -> None:
         if self._corrupt and self._corrupt[frame.arbitration_id] > 0:
@@ -417,20 +421,29 @@ class Gateway:
 
     def _push_forward(self, frames: list[can.Message], now: float) -> None:
         for frame in frames:
-            self.forward.push(self._forward_start(frame, now), frame)
+            self.forward.push(now, frame, start=self._forward_start(frame, now))
         self.counts["down_frames"] += len(frames)
 
     def _forward_start(self, frame: can.Message, now: float) -> float:
-        """When ``frame``'s forward delay starts: at the deadline of the tick it answers plus the
-        return delay (``release_from = "stamp"``, rig.stamps) when that is recent, else at its
-        arrival."""
-        if not self.stamped or (stamp := tick_stamp(frame)) is None:
+        """When ``frame``'s forward delay starts (``now`` at the latest; call under the lock).
+        ``release_from = "stamp"`` (rig.stamps): a DRIVE_CMD's at the deadline of the tick it
+        answers plus that SYNC's return delay (as drawn, jitter included) plus
+        RELEASE_AFTER_DEADLINE_S, when that tick is recent; any other frame (a heartbeat) at the
+        last command's, so it does not hold back the commands after it. Else at its arrival."""
+        if not self.stamped:
             return now
+        stamp = tick_stamp(frame)
+        if stamp is None:
+            recent = now - self._last_stamped_start <= self.rig_clock.max_age_s
+            return self._last_stamped_start if recent else now
         deadline = self.rig_clock.deadline_of(stamp, now)
         if deadline is None:
             self.counts["timed_from_arrival"] += 1
             return now
-        start = min(deadline + self.back.delay + RELEASE_AFTER_DEADLINE_S, now)
+        up = self.rig_clock.up_delay_of(stamp)
+        start = min(deadline + (self.back.delay if up is None else up)
+                    + RELEASE_AFTER_DEADLINE_S, now)
+        self._last_stamped_start = start
         self.answer_lag_s.append(now - start)
         self.counts["timed_from_stamp"] += 1
         return start
@@ -445,15 +458,16 @@ class Gateway:
         now = time.perf_counter()  # with time.time() below: this frame's age, not the batch's
         queued_s = time.time() - frame.timestamp if frame.timestamp else 0.0
         arrival = now - queued_s if 0.0 <= queued_s <= MAX_QUEUED_S else now
-        if frame.arbitration_id == SYNC_ID:
-            self._heard_sync(frame, arrival)
         with self._lock:
-            self.back.push(arrival, frame)
-            self._rig_heard_at = now
+            release = self.back.push(arrival, frame)
+            if frame.arbitration_id == SYNC_ID:
+                self._heard_sync(frame, arrival, release)
             self.counts["rig_frames"] += 1
 
     def _log_frame(self, frame: can.Message, timestamp: float) -> None:
-        if self._bus_log is not None:
+        if self._bus_log is None:
+            return
+        with self._log_lock:  # the release loop and, on fd-less buses, the reader thread
             self._bus_log(can.Message(timestamp=timestamp, arbitration_id=frame.arbitration_id,
                                       data=frame.data, is_extended_id=frame.is_extended_id,
                                       channel=self.cfg["bus"]["channel"], is_rx=frame.is_rx,
@@ -462,11 +476,14 @@ class Gateway:
     def _flush_bus_log(self) -> None:
         file = getattr(self._bus_log, "file", None)
         if file is not None:
-            file.flush()
+            with self._log_lock:
+                file.flush()
 
-    def _heard_sync(self, frame: can.Message, arrival: float) -> None:
+    def _heard_sync(self, frame: can.Message, arrival: float, release: float | None) -> None:
+        """A SYNC heard at ``arrival``, going up at ``release`` (None: dropped); under the lock."""
         if frame.dlc == SYNC_LAYOUT.message.length:
-            self.rig_clock.heard(int(SYNC_LAYOUT.decode(bytes(frame.data))["Tick"]), arrival)
+            tick = int(SYNC_LAYOUT.decode(bytes(frame.data))["Tick"])
+            self.rig_clock.heard(tick, arrival, None if release is None else release - arrival)
 
     def _drain_bus(self, now: float) -> None:
         try:

@@ -110,7 +110,8 @@ def _round_trip_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]
 def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict[str, Any]:
     emulator = _read_json(folder / "emulator.json")
     controllers = [_read_json(sm) for _, sm in state.controller_files]
-    frames = _count_lines(folder / "bus.log")
+    t0 = state.t0_wall or 0.0
+    frames = _count_frames(folder / "bus.log", t0, t0 + duration_s)
     bad = emulator.get("dropped", 0) + sum(
         sum(v for k, v in c.get("received", {}).items() if k not in ("ok", "lost"))
         for c in controllers)
@@ -139,9 +140,18 @@ def _read_json(path: Path) -> dict[str, Any]:
         return {}
 
 
-def _count_lines(path: Path) -> int:
+def _count_frames(path: Path, t0_wall: float, t1_wall: float) -> int:
+    """Frames of a candump ``.log`` stamped within [t0, t1] (wall clock [s]): the gateway logs
+    from its start to its stop, the scenario is the part in between."""
+    n = 0
     try:
         with path.open() as fh:
-            return sum(1 for _ in fh)
+            for line in fh:
+                stamp = line[1:line.find(")")] if line.startswith("(") else ""
+                try:
+                    n += t0_wall <= float(stamp) <= t1_wall
+                except ValueError:
+                    continue
     except OSError:
         return 0
+    return n

@@ -86,10 +86,13 @@ class Orchestrator:
     def _spawn(self, name: str, *extra: str) -> Child:
         cmd = [sys.executable, "-m", "rig.cli.main", name, *self.base_args, *extra]
         log = open(self.folder / "logs" / f"{name}.log", "a")  # noqa: SIM115 - child owns it
-        nice = BACKGROUND_NICE if name == "console" else 0
-        child = Child(name, subprocess.Popen(
-            cmd, stdout=log, stderr=subprocess.STDOUT,
-            preexec_fn=(lambda: os.nice(nice)) if nice else None), time.time())  # noqa: PLW1509
+        child = Child(name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT),
+                      time.time())
+        if name == "console":  # not preexec_fn: this process has threads (Zenoh) by now
+            try:
+                os.setpriority(os.PRIO_PROCESS, child.popen.pid, BACKGROUND_NICE)
+            except OSError:
+                pass  # it already ended: nothing to yield
         self.state.children.append(child)
         return child
 

@@ -97,3 +97,69 @@ def test_timing_samples_stay_bounded_and_live_lines_see_only_new_ones() -> None:
     seen = samples.total
     samples.extend([1.0, 2.0])
     assert list(samples.since(seen)) == [1.0, 2.0]
+
+
+def gateway_at_rest():
+    from rig import config
+    from rig.gateway import Gateway
+    from tests.conftest import REPO
+
+    cfg = config.load(REPO / "hil.toml")
+    bus = can.Bus(interface="virtual", channel="stamps-unit", receive_own_messages=False)
+    return Gateway(cfg, bus, session=None), bus, cfg["link"]["forward_delay_s"]
+
+
+def releases(line) -> list[tuple[float, int]]:
+    out = []
+    while (due := line.next_release()) is not None:
+        out += [(due, frame.arbitration_id) for frame in line.pop_due(due)]
+    return out
+
+
+def test_a_heartbeat_between_late_commands_does_not_hold_them_back() -> None:
+    from rig.gateway import RELEASE_AFTER_DEADLINE_S
+
+    gw, bus, delay = gateway_at_rest()
+    try:
+        for tick in range(100):
+            gw.rig_clock.heard(tick, 10.0 + tick * TS + 50e-6, 0.0)
+        enc = FrameEncoder()
+        late = 0.020  # the controller answers 20 ms after each tick
+        for tick in range(80, 90):
+            now = 10.0 + tick * TS + late
+            gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=tick)], now)
+            if tick == 84:
+                gw._push_forward([enc.encode("HEARTBEAT_CONTROLLER", NodeState=1)], now)
+        got = releases(gw.forward)
+    finally:
+        bus.shutdown()
+    cmds = [t for t, frame_id in got if frame_id == 0x101]
+    expected = [10.0 + k * TS + 50e-6 + RELEASE_AFTER_DEADLINE_S + delay for k in range(80, 90)]
+    assert cmds == pytest.approx(expected, abs=1e-9)
+    beat = next(t for t, frame_id in got if frame_id != 0x101)
+    assert beat == pytest.approx(expected[4], abs=1e-9), "rides with the command before it"
+
+
+def test_one_ticks_frames_go_up_as_one_group() -> None:
+    from rig.gateway import UP_GATHER_S
+
+    gw, bus, _ = gateway_at_rest()
+    try:
+        line = gw.back
+        for i, t in enumerate((5.0, 5.00007, 5.00014, 5.002, 5.00207)):
+            line.push(t, i)
+        assert line.group_end(UP_GATHER_S) == pytest.approx(5.00014)
+        assert gw._up_group_due() == pytest.approx(5.00014 + UP_GATHER_S)
+        assert line.pop_due(5.00014) == [0, 1, 2]
+        assert gw._up_group_due() == pytest.approx(5.00207 + UP_GATHER_S)
+    finally:
+        bus.shutdown()
+
+
+def test_a_cut_drops_what_arrives_during_it_whatever_its_stamp() -> None:
+    from rig.delayline import DelayLine
+
+    line: DelayLine[str] = DelayLine(0.46)
+    line.cut(1.0, 0.3)
+    assert line.push(1.1, "during", start=0.99) is None
+    assert line.push(1.31, "after", start=1.29) == pytest.approx(1.29 + 0.46)
