@@ -101,14 +101,38 @@ def _round_trip(t: np.ndarray, cfg: dict[str, Any], changes: list[tuple[float, f
     return forward + cfg["link"]["return_delay_s"] + TS_S
 
 
+def events_from_trace(rows: dict[str, np.ndarray], kind: str) -> list[dict]:
+    """Lock events (``kind = "lock_events"``: a sentinel's locked flag rising, with the model in
+    use on the next row, where the retune shows) or restarts (``"restart_events"``: identifying
+    rising; reason "trace") from a controller trace, with core ticks."""
+    if len(rows.get("core_tick", [])) < 2:
+        return []
+    core = rows["core_tick"]
+    if kind == "restart_events":
+        rise = np.nonzero(np.diff(rows["identifying"]) > 0)[0] + 1
+        return [{"reason": "trace", "tick": float(core[i])} for i in rise]
+    out = []
+    for name, value, extra in (("omega", "omega_hat", "k_hat"), ("tau", "tau_hat", "mu_hat")):
+        rise = np.nonzero(np.diff(rows[f"{name}_locked"]) > 0)[0] + 1
+        for i in rise:
+            j = min(i + 1, len(core) - 1)
+            out.append({"kind": name, "tick": float(core[i]), "value": float(rows[value][j]),
+                        extra.split("_")[0]: float(rows[extra][j]), "source": "trace"})
+    return sorted(out, key=lambda e: e["tick"])
+
+
 def controller_events(summary: Path, trace: Path, index_of_tick: dict[int, int],
                       kind: str = "lock_events") -> list[dict]:
     """Lock (or restart) events of one controller process with ``tick`` = row of the merged
-    trace (the core tick is mapped to the sensor tick of the step it happened in)."""
-    if not summary.exists() or not trace.exists():
+    trace (the core tick is mapped to the sensor tick of the step it happened in). A process
+    killed before it wrote its summary leaves them in its trace: they are read from there."""
+    if not trace.exists():
         return []
-    events = json.loads(summary.read_text()).get(kind, [])
     rows = read_csv(trace)
+    try:
+        events = json.loads(summary.read_text()).get(kind, [])
+    except (OSError, ValueError):
+        events = events_from_trace(rows, kind)
     sensor_tick = dict(zip(rows.get("core_tick", []), rows.get("tick", []), strict=True))
     out = []
     for ev in events:

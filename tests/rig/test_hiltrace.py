@@ -1,0 +1,28 @@
+"""Events of a controller process that was killed before writing its summary (rig.hiltrace)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rig.hiltrace import events_from_trace
+
+
+def trace_rows() -> dict[str, np.ndarray]:
+    n = 10
+    rows = {name: np.zeros(n) for name in ("omega_locked", "tau_locked", "identifying")}
+    rows["core_tick"] = np.arange(100, 100 + n, dtype=float)
+    rows["tau_hat"] = np.where(np.arange(n) >= 6, 0.462, 0.5)  # retuned the tick after the lock
+    rows["mu_hat"] = np.where(np.arange(n) >= 6, 0.029, 0.03)
+    rows["omega_hat"], rows["k_hat"] = np.full(n, 11.5), np.full(n, 1.66)
+    rows["tau_locked"][5:] = 1
+    rows["identifying"][2:7] = 1
+    return rows
+
+
+def test_locks_and_restarts_are_read_from_the_trace() -> None:
+    rows = trace_rows()
+    (lock,) = events_from_trace(rows, "lock_events")
+    assert lock["kind"] == "tau" and lock["tick"] == 105.0
+    assert lock["value"] == pytest.approx(0.462) and lock["mu"] == pytest.approx(0.029)
+    assert events_from_trace(rows, "restart_events") == [{"reason": "trace", "tick": 102.0}]
