@@ -43,10 +43,11 @@ MAX_FILL_TICKS = 50  # gaps up to this (0.1 s) are filled with interpolated sens
 
 
 class ControllerNode:
-    """Runs ``core`` against ``bus`` until ``stop()``; ``reference()`` gives the tip reference."""
+    """Runs ``core`` against ``bus`` until ``stop()``; ``reference()`` gives the tip reference
+    [rad] (None before the first: the arm is held where it is)."""
 
     def __init__(self, cfg: dict[str, Any], bus: can.BusABC, core: ControllerCore,
-                 reference: Callable[[], float] = lambda: 0.0,
+                 reference: Callable[[], float | None] = lambda: 0.0,
                  publish: Callable[[dict[str, Any]], None] | None = None,
                  trace_path: str | Path | None = None) -> None:
         self.bus, self.core, self.reference, self.publish = bus, core, reference, publish
@@ -124,6 +125,8 @@ class ControllerNode:
         (short gaps) or coasted first, so the model and the estimators stay on the plant's time
         axis."""
         r = self.reference()
+        if r is None:  # no operator reference yet (e.g. a restarted controller): hold the arm
+            r = theta_m  # where it is, not at 0, and do not take its arrival for a move
         if self._last_tick is not None:
             gap = (tick - self._last_tick - 1) % TICK_MODULO
             if gap >= TICK_MODULO - 8:

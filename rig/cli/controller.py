@@ -39,10 +39,11 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 class Reference:
-    """The latest operator tip reference [rad] (written by the Zenoh thread)."""
+    """The latest operator tip reference [rad] (written by the Zenoh thread); None before the
+    first one (the controller then holds the arm where it is)."""
 
     def __init__(self) -> None:
-        self.r_rad = 0.0
+        self.r_rad: float | None = None
         self.updates = self.rejected = 0
         self._lock = threading.Lock()
 
@@ -56,7 +57,7 @@ class Reference:
             self.r_rad = value
             self.updates += 1
 
-    def __call__(self) -> float:
+    def __call__(self) -> float | None:
         return self.r_rad
 
 

@@ -57,3 +57,22 @@ def test_filled_gaps_keep_tau_on_the_round_trip(monkeypatch) -> None:
     print(f"\nτ lock: filled {tau:.4f} s, coasted {tau_coasted:.4f} s, round trip {round_trip} s")
     assert abs(tau_coasted - round_trip) > 3 * abs(tau - round_trip), "what filling prevents"
     assert np.isfinite(tau_coasted)
+
+
+def test_without_a_reference_yet_the_arm_is_held_where_it_is() -> None:
+    """A restarted controller finds the arm at 0.5 rad before the operator's reference reaches
+    it: it holds the arm there (with r = 0 it would drive it towards 0)."""
+    held = {}
+    for name, reference in (("none", lambda: None), ("zero", lambda: 0.0)):
+        cfg = load_cfg(estimator__fit_runner="inline")
+        bus = can.Bus(interface="virtual", channel="no-ref", receive_own_messages=False)
+        node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=reference)
+        try:
+            for k in range(200):
+                node._step(k, 0.5, 0.0, 0.0)
+        finally:
+            node.fits.close()
+            bus.shutdown()
+        held[name] = node.core.hold()
+    assert held["none"] == pytest.approx(0.5, abs=1e-6)
+    assert held["zero"] < 0.1
