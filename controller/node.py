@@ -23,7 +23,7 @@ from controller.commander import DriveCommander
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
 from protocol.bus import OwnEchoFilter
-from protocol.frames import FrameChecker, FrameEncoder, message
+from protocol.frames import TICK_STAMP_MODULO, FrameChecker, FrameEncoder, message
 from protocol.records import CsvRecorder
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
 
@@ -37,7 +37,6 @@ TRACE_COLUMNS = (
 )
 SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
-TICK_MODULO = 1 << 16  # ENCODER/GAUGE carry the low 16 bits of the SYNC tick
 MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
 MAX_FILL_TICKS = 50  # gaps up to this (0.1 s) are filled with interpolated sensors, longer coasted
 
@@ -128,8 +127,8 @@ class ControllerNode:
         if r is None:  # no operator reference yet (e.g. a restarted controller): hold the arm
             r = theta_m  # where it is, not at 0, and do not take its arrival for a move
         if self._last_tick is not None:
-            gap = (tick - self._last_tick - 1) % TICK_MODULO
-            if gap >= TICK_MODULO - 8:
+            gap = (tick - self._last_tick - 1) % TICK_STAMP_MODULO
+            if gap >= TICK_STAMP_MODULO - 8:
                 return  # an old pair arriving late: already coasted over
             if 0 < gap <= MAX_FILL_TICKS:
                 self._fill(gap, r, theta_m, gauge)
@@ -186,7 +185,7 @@ class ControllerNode:
             self.clamped += 1
         enable, reset = self.commander.bits()
         self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
-                                         FaultReset=int(reset), SyncTick=stamp % TICK_MODULO))
+                                         FaultReset=int(reset), SyncTick=stamp % TICK_STAMP_MODULO))
         self._last_sent = now
 
     def _record(self, tick: int, now: float, r: float, u: float, theta_m: float, gauge: float,

@@ -206,7 +206,7 @@ def choice_names(frame: str, signal: str) -> dict[int, str]:
 
 
 TICK_STAMPS = {"SYNC": "Tick", "DRIVE_CMD": "SyncTick"}
-TICK_STAMP_MODULO = 1 << 16  # DRIVE_CMD carries the low 16 bits of the SYNC tick
+TICK_STAMP_MODULO = 1 << 16  # ENCODER, GAUGE and DRIVE_CMD carry the low 16 bits of the SYNC tick
 
 
 @lru_cache(maxsize=1)

@@ -166,19 +166,26 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
             node[leaf] = str((base / Path(node[leaf]).expanduser()).resolve())
 
 
-def apply_override(data: dict[str, Any], item: str) -> None:
-    """Apply one ``KEY=VALUE`` override; VALUE is read as a TOML value, else as a string."""
+def parse_override(item: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` as (key, value); VALUE is read as a TOML value, else as a string."""
     key, sep, text = item.partition("=")
     key = key.strip()
     if not sep or not key:
         raise ConfigError("--set", item, text, "expected KEY=VALUE, e.g. plant.payload_kg=0.1")
+    value = parse_value(text.strip())
     if key not in RULES:
-        raise ConfigError("--set", key, parse_value(text.strip()), "unknown key")
+        raise ConfigError("--set", key, value, "unknown key")
+    return key, value
+
+
+def apply_override(data: dict[str, Any], item: str) -> None:
+    """Apply one ``KEY=VALUE`` override (:func:`parse_override`)."""
+    key, value = parse_override(item)
     *sections, leaf = key.split(".")
     node = data
     for name in sections:
         node = node.setdefault(name, {})
-    node[leaf] = parse_value(text.strip())
+    node[leaf] = value
 
 
 def parse_value(text: str) -> Any:

@@ -354,8 +354,7 @@ class Gateway:
                 self.release_error_s["forward"].append(t - due)
                 try:
                     self.bus.send(frame)
-                    frame.is_rx = False
-                    self._log_frame(frame, time.time())
+                    self._log_frame(frame, time.time(), sent=True)
                     self.counts["forwarded"] += 1
                 except can.CanError:
                     self.counts["bus_send_errors"] += 1
@@ -393,8 +392,7 @@ class Gateway:
         self.echo.record(frame, now)
         try:
             self.bus.send(frame)
-            frame.is_rx = False
-            self._log_frame(frame, frame.timestamp)
+            self._log_frame(frame, frame.timestamp, sent=True)
         except can.CanError:
             self.counts["bus_send_errors"] += 1
         if up:
@@ -454,7 +452,7 @@ class Gateway:
         if self.echo.is_echo(frame, now):
             self.counts["echoes_skipped"] += 1
             return
-        self._log_frame(frame, frame.timestamp)
+        self._log_frame(frame, frame.timestamp, sent=False)
         now = time.perf_counter()  # with time.time() below: this frame's age, not the batch's
         queued_s = time.time() - frame.timestamp if frame.timestamp else 0.0
         arrival = now - queued_s if 0.0 <= queued_s <= MAX_QUEUED_S else now
@@ -464,13 +462,13 @@ class Gateway:
                 self._heard_sync(frame, arrival, release)
             self.counts["rig_frames"] += 1
 
-    def _log_frame(self, frame: can.Message, timestamp: float) -> None:
+    def _log_frame(self, frame: can.Message, timestamp: float, sent: bool) -> None:
         if self._bus_log is None:
             return
         with self._log_lock:  # the release loop and, on fd-less buses, the reader thread
             self._bus_log(can.Message(timestamp=timestamp, arbitration_id=frame.arbitration_id,
                                       data=frame.data, is_extended_id=frame.is_extended_id,
-                                      channel=self.cfg["bus"]["channel"], is_rx=frame.is_rx,
+                                      channel=self.cfg["bus"]["channel"], is_rx=not sent,
                                       check=False))
 
     def _flush_bus_log(self) -> None:

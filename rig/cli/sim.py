@@ -25,8 +25,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.scenario)
     # --set wins over the scenario's [config] (as in hil run, where it comes last)
-    cli = {key: config.parse_value(value) for key, _, value in
-           (item.partition("=") for item in args.overrides)}
+    cli = dict(config.parse_override(item) for item in args.overrides)
     scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
 
     def progress(stage: str, fraction: float) -> None:
