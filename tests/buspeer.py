@@ -6,6 +6,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Self
 
 import can
 
@@ -18,6 +19,26 @@ DRIVE_CMD_ID = message("DRIVE_CMD").frame_id
 Script = Callable[[int], tuple[float, bool, bool] | None]
 
 
+class Background:
+    """Runs ``_background()`` in a daemon thread from ``start()`` until ``stop()``, which sets
+    ``_stop`` and joins; the base of the dataclass test peers (their ``__post_init__``)."""
+
+    def __post_init__(self) -> None:
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._background, daemon=True)
+
+    def _background(self) -> None:
+        raise NotImplementedError
+
+    def start(self) -> Self:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+
+
 @dataclass
 class Received:
     timestamp: float
@@ -25,7 +46,7 @@ class Received:
 
 
 @dataclass
-class BusPeer:
+class BusPeer(Background):
     """Runs in a thread; ``inject[tick]`` lists makers of extra frames sent after that tick's
     command: each is called with the last DRIVE_CMD sent and returns the frame to send."""
 
@@ -37,18 +58,6 @@ class BusPeer:
     sent_cmds: dict[int, tuple[float, bool, bool]] = field(default_factory=dict)
     encoder: FrameEncoder = field(default_factory=FrameEncoder)
 
-    def __post_init__(self) -> None:
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, daemon=True)
-
-    def start(self) -> BusPeer:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
-
     def run_for(self, seconds: float) -> None:
         self.start()
         time.sleep(seconds)
@@ -58,7 +67,7 @@ class BusPeer:
         return self.encoder.encode("DRIVE_CMD", ThetaMRef=theta, Enable=int(enable),
                                    FaultReset=int(reset), SyncTick=tick & 0xFFFF)
 
-    def _loop(self) -> None:
+    def _background(self) -> None:
         while not self._stop.is_set():
             frame = self.bus.recv(0.05)
             if frame is None or frame.arbitration_id == DRIVE_CMD_ID:

@@ -26,6 +26,7 @@ from protocol.frames import FrameChecker, FrameEncoder, database, message
 from protocol.link import FaultCommand, LinkKeys, session_config
 from protocol.timing import TS_S
 from rig.faults import send_fault
+from tests.buspeer import Background
 from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]
@@ -95,25 +96,13 @@ def hil_fault(port: int, *args: str) -> dict:
 
 
 @dataclass
-class Collector:
+class Collector(Background):
     """Records the frames of one bus in a thread: frame id -> [(timestamp [s], frame)]."""
 
     bus: can.BusABC
     frames: dict[int, list[tuple[float, can.Message]]] = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, daemon=True)
-
-    def start(self) -> Collector:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
-
-    def _loop(self) -> None:
+    def _background(self) -> None:
         while not self._stop.is_set():
             frame = self.bus.recv(0.1)
             if frame is not None:
@@ -124,7 +113,7 @@ class Collector:
 
 
 @dataclass
-class Commander:
+class Commander(Background):
     """Sends DRIVE_CMD at RATE_HZ on absolute deadlines; frame i carries SyncTick = i and the
     bits of ``mode`` (enable or reset) at that moment. ``sent[i]`` is its wall time [s]."""
 
@@ -135,16 +124,10 @@ class Commander:
 
     def __post_init__(self) -> None:
         self.sent = np.full(self.n, np.nan)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self.run, daemon=True)
+        super().__post_init__()
 
-    def start(self) -> Commander:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
+    def _background(self) -> None:
+        self.run()
 
     def run(self) -> np.ndarray:
         encoder = FrameEncoder()
