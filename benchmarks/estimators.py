@@ -426,6 +426,16 @@ def _percentiles_us(samples_ns: Sequence[int]) -> tuple[float, float]:
 Timing = tuple[np.ndarray, np.ndarray, np.ndarray, list[float]]
 
 
+def _replay_rig(cfg: dict[str, Any], ticks: int
+                ) -> tuple[FlexibleLinkPlant, Encoder, GaugeAmplifier, np.ndarray, list[float]]:
+    """What the closed-loop timing replays run against: the plant (at rest), encoder, gauge
+    amplifier, the quintic reference over ``ticks`` and the link's delay line of TAU_TRUE_S."""
+    plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
+    plant.reset()
+    enc, amp = Encoder(ENCODER_LSB_RAD), GaugeAmplifier(CHI_NM, 0.0, 1e-3, 2.0, 7)
+    return plant, enc, amp, quintic(np.arange(ticks) * TS_S), [0.0] * round(TAU_TRUE_S / TS_S)
+
+
 def time_core(cfg: dict[str, Any], ticks: int) -> tuple[Timing | None, str]:
     """ControllerCore over a closed-loop replay: (per-tick ns excluding fits, including fits,
     mask of the identifying ticks, fit durations [s]) and a note; None if not usable.
@@ -441,12 +451,7 @@ def time_core(cfg: dict[str, Any], ticks: int) -> tuple[Timing | None, str]:
         core = ControllerCore.from_config(cfg, inline_fit=False)
         step: Callable[..., Any] = core.step
         sup = core.supervisor
-        d = int(round(TAU_TRUE_S / TS_S))
-        plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
-        plant.reset()
-        enc, amp = Encoder(ENCODER_LSB_RAD), GaugeAmplifier(CHI_NM, 0.0, 1e-3, 2.0, 7)
-        r = quintic(np.arange(ticks) * TS_S)
-        line = [0.0] * d
+        plant, enc, amp, r, line = _replay_rig(cfg, ticks)
         excl: list[int] = []
         incl: list[int] = []
         busy: list[bool] = []
@@ -503,12 +508,7 @@ def time_fallback(
         cond_max=s.cond_max, input_hold=s.input_hold,
         noise_std_rad=s.encoder_lsb_rad / math.sqrt(12.0))
     sw, st = s.omega_sentinel.build(), s.tau_sentinel.build()
-    d = int(round(TAU_TRUE_S / TS_S))
-    plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
-    plant.reset()
-    enc, amp = Encoder(ENCODER_LSB_RAD), GaugeAmplifier(CHI_NM, 0.0, 1e-3, 2.0, 7)
-    r = quintic(np.arange(ticks) * TS_S)
-    line = [0.0] * d
+    plant, enc, amp, r, line = _replay_rig(cfg, ticks)
     th0 = enc.read(plant.theta_m)
     started = False
     omega, tau, mu, k = (float(cfg["smith"][key]) for key in

@@ -95,6 +95,16 @@ def stream(send: can.BusABC, recv: can.BusABC, seconds: float) -> tuple[np.ndarr
     return got[ok] - sent[ok], int(n - ok.sum())
 
 
+def stream_then_close(send: can.BusABC, recv: can.BusABC, seconds: float
+                      ) -> tuple[np.ndarray, int]:
+    """:func:`stream` between two buses opened for it; both are shut down afterwards."""
+    try:
+        return stream(send, recv, seconds)
+    finally:
+        send.shutdown()
+        recv.shutdown()
+
+
 def udp(port: int) -> can.BusABC:
     return can.Bus(interface="udp_multicast", channel=CHANNEL, port=port, fd=False)
 
@@ -158,21 +168,12 @@ def main() -> int:
     rows: list[tuple[str, np.ndarray, int, float]] = []
     print(f"streaming {RATE_HZ} frames/s for {args.duration:g} s per case ...", flush=True)
 
-    a, b = udp(base), udp(base)
-    try:
-        delays, lost = stream(a, b, args.duration)
-    finally:
-        a.shutdown()
-        b.shutdown()
+    delays, lost = stream_then_close(udp(base), udp(base), args.duration)
     rows.append(("local bus (udp_multicast)", delays, lost, 0.0))
 
     rig = zenoh_bus(f"tcp/127.0.0.1:{base - 20000 + 1}", side="rig")
-    console = zenoh_bus(f"tcp/127.0.0.1:{base - 20000 + 1}")
-    try:
-        delays, lost = stream(console, rig, args.duration)
-    finally:
-        console.shutdown()
-        rig.shutdown()
+    delays, lost = stream_then_close(zenoh_bus(f"tcp/127.0.0.1:{base - 20000 + 1}"), rig,
+                                     args.duration)
     rows.append(("zenoh interface, no gateway", delays, lost, 0.0))
 
     delays, lost, _ = gateway_case(base + 1, endpoint, 0.0, args.duration, "forward")
