@@ -71,6 +71,20 @@ class FitRunner:
         if job is not None:
             self._future = self._pool.submit(_timed, job)
 
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s`` [s]) for the worker to have started and imported the
+        fit's modules, so its start does not take the CPU from the first moves; True when it
+        has (or there is none, or it failed: then the fits go inline)."""
+        if self._future is not None:
+            try:
+                self._future.result(timeout_s)
+            except TimeoutError:
+                return False
+            except Exception:  # noqa: BLE001, S110 - poll() reports it and falls back
+                pass
+            self.poll()
+        return True
+
     def poll(self) -> None:
         """Apply a finished fit (tick thread). A worker that failed (a crashed process, an error
         in the fit) is reported once and the fits go inline from then on."""

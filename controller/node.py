@@ -3,8 +3,10 @@
 Event driven: each tick's ENCODER + GAUGE pair (matched by their Tick) is one controller step, and
 its DRIVE_CMD goes out at once, so the controller adds no clock phase of its own to the loop. When
 the sensors go stale (none for ``timing.sensor_stale_s``) it keeps sending its held output every
-Ts and reports it. Ticks whose sensors never came are filled with interpolated sensors (gaps up to
-MAX_FILL_TICKS) or coasted (longer), so the estimators keep the plant's time axis. The Enable /
+Ts, stamped with the ticks after the last it answered, and reports it; the answers to late
+sensors then supersede those holds at the drive (emulator.drive.SetPointQueue). Ticks whose
+sensors never came are filled with interpolated sensors (gaps up to MAX_FILL_TICKS) or coasted
+(longer), so the estimators keep the plant's time axis. The Enable /
 FaultReset bits come from the drive state in DRIVE_STATUS (controller.commander). Delay fits run
 beside the tick loop (controller.fitting).
 """
@@ -58,13 +60,13 @@ class ControllerNode:
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
         self._pending: dict[int, dict[str, float]] = {}
-        self._sync_tick, self._sync_at = 0, time.monotonic()
+        self._holds_since_step = 0
         self._last_tick: int | None = None
         self.coasted = self.filled = 0
         self._last_sample = (0.0, 0.0)
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
-        self.steps = self.stale_sends = self.clamped = 0
+        self.steps = self.stale_sends = self.clamped = self.dropped_at_start = 0
         self._stale = False
         self._stop = False
 
@@ -74,6 +76,7 @@ class ControllerNode:
     def run(self, duration_s: float | None = None) -> None:
         """Serve until stopped or for ``duration_s``; flushes the trace at the end."""
         end = math.inf if duration_s is None else time.monotonic() + duration_s
+        self.dropped_at_start = self._drop_backlog()
         try:
             while not self._stop and time.monotonic() < end:
                 frame = self.bus.recv(TS_S)
@@ -88,8 +91,17 @@ class ControllerNode:
             if self.trace:
                 self.trace.close()
 
+    def _drop_backlog(self) -> int:
+        """Skip the frames queued before the loop started (while this process was starting):
+        the controller starts on live sensors, not on a backlog it would answer too late."""
+        n = 0
+        while self.bus.recv(0.0) is not None:
+            n += 1
+        return n
+
     def snapshot(self) -> dict[str, Any]:
-        return {"steps": self.steps, "stale_sends": self.stale_sends, "clamped": self.clamped,
+        return {"steps": self.steps, "dropped_at_start": self.dropped_at_start,
+                "stale_sends": self.stale_sends, "clamped": self.clamped,
                 "coasted_ticks": self.coasted, "filled_ticks": self.filled,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
@@ -116,8 +128,6 @@ class ControllerNode:
                 self._pending.pop(min(self._pending))
         elif checked.name == "DRIVE_STATUS":
             self.commander.on_status(int(sig["State"]))
-        elif checked.name == "SYNC":
-            self._sync_tick, self._sync_at = int(sig["Tick"]), now
 
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
         """One controller step on the sensors of ``tick``; ticks that never came are filled
@@ -140,7 +150,7 @@ class ControllerNode:
         u = self.core.step(r, theta_m, gauge)
         step_us = (time.perf_counter_ns() - start) / 1e3
         self.fits.submit_if_wanted()
-        self._last_sensor, self._stale = now, False
+        self._last_sensor, self._stale, self._holds_since_step = now, False, 0
         self.steps += 1
         self._send(u, now, tick)
         if self.trace or (self.publish and self.steps % TELEMETRY_EVERY == 0):
@@ -163,13 +173,15 @@ class ControllerNode:
     def _keep_alive(self, now: float, idle: bool) -> None:
         """Heartbeat; and the held output while the sensors are stale, which they are only when
         no sensor frame waits to be read (``idle``): after a stall of this process, the sensors
-        queued meanwhile are stepped first (a held output stamped later would hold them back)."""
+        queued meanwhile are stepped first. The k-th hold since the last step is stamped with
+        the k-th tick after that step's, the tick it stands in for."""
         if idle and now - self._last_sensor > self.stale_s and now - self._last_sent >= TS_S:
             self._stale = True
             held = self.core.hold()
             if held == held:
                 self.stale_sends += 1
-                self._send(held, now, self._sync_tick + int((now - self._sync_at) / TS_S))
+                self._holds_since_step += 1
+                self._send(held, now, self._last_tick + self._holds_since_step)
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat = now
             self.bus.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,
@@ -177,7 +189,7 @@ class ControllerNode:
 
     def _send(self, u: float, now: float, stamp: int) -> None:
         """Send set point ``u`` [rad] stamped with the SYNC tick it answers (``stamp``): the
-        sensors' tick for a step, the rig's tick now (extrapolated) for a held output."""
+        sensors' tick for a step, the tick it stands in for for a held output."""
         if u != u:
             return
         if abs(u) > THETA_REF_LIMIT:

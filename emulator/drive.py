@@ -1,7 +1,8 @@
 """Drive state machine and set-point watchdog (DESIGN.md §3).
 
 States DISABLED, ENABLED, FAULT (DBC DRIVE_STATUS.State). The drive follows the newest valid
-DRIVE_CMD while ENABLED; otherwise it holds the position it had when it left ENABLED.
+DRIVE_CMD due at the tick while ENABLED; otherwise it holds the position it had when it left
+ENABLED.
 - DISABLED -> ENABLED on a command with Enable = 1 (and FaultReset = 0);
 - ENABLED -> DISABLED on a command with Enable = 0;
 - ENABLED -> FAULT(WATCHDOG) when no valid command arrived for ``watchdog_s``;
@@ -12,8 +13,11 @@ DRIVE_CMD while ENABLED; otherwise it holds the position it had when it left ENA
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
-from protocol.frames import choice_values
+from protocol.frames import TICK_STAMP_MODULO, choice_values
+
+T = TypeVar("T")
 
 _STATE = choice_values("DRIVE_STATUS", "State")
 _FAULT = choice_values("DRIVE_STATUS", "FaultCode")
@@ -58,3 +62,56 @@ class Drive:
 
     def _leave_enabled(self, state: int, code: int, theta_m_rad: float) -> None:
         self.state, self.fault_code, self.hold_rad = state, code, theta_m_rad
+
+
+class SetPointQueue(Generic[T]):
+    """Set points waiting for the tick they are due at (DRIVE_CMD.SyncTick, low 16 bits).
+
+    A command answering tick s comes from the controller stamped s, already due; the link's
+    gateway restamps it with the tick it is due at after the link delay and releases it up to
+    ``link.playout_lead_s`` early, so a late release within that lead does not change the tick
+    the drive takes it. At each tick the drive takes the newest command (the last to arrive) of
+    those due; a command older than one taken is never taken later (a held output the controller
+    sent while its sensors were late is superseded by the answer to those sensors). A stamp more
+    than ``max_lead_ticks`` ahead of the tick it arrives in is out of range: dropped, counted.
+    """
+
+    def __init__(self, max_lead_ticks: int) -> None:
+        self.max_lead_ticks = max_lead_ticks
+        self._queue: list[tuple[int, int, float, T]] = []  # (due tick, arrival no., at [s], item)
+        self._arrivals = 0
+        self._taken = -1
+        self.too_early = 0
+
+    def push(self, tick: int, stamp: int, item: T, arrived_s: float = 0.0) -> bool:
+        """Queue ``item`` stamped ``stamp`` arriving during ``tick`` (the full count) at
+        ``arrived_s``; False (and counted) when it is due more than ``max_lead_ticks`` ahead."""
+        half = TICK_STAMP_MODULO // 2
+        ahead = (stamp - tick + half) % TICK_STAMP_MODULO - half
+        if ahead > self.max_lead_ticks:
+            self.too_early += 1
+            return False
+        entry = (tick + ahead, self._arrivals, arrived_s, item)
+        self._arrivals += 1
+        i = len(self._queue)
+        while i > 0 and self._queue[i - 1][0] > entry[0]:
+            i -= 1
+        self._queue.insert(i, entry)
+        return True
+
+    def take(self, tick: int, arrived_by_s: float = float("inf")) -> T | None:
+        """The newest item due at ``tick`` that had arrived by ``arrived_by_s``, unless one that
+        arrived after it was taken before; None when there is none."""
+        newest, keep, i = None, [], 0
+        while i < len(self._queue) and self._queue[i][0] <= tick:
+            entry = self._queue[i]
+            if entry[2] > arrived_by_s:
+                keep.append(entry)  # landed after this tick's deadline: a later tick's
+            elif entry[1] > self._taken:
+                self._taken, newest = entry[1], entry[3]
+            i += 1
+        self._queue[:i] = keep
+        return newest
+
+    def __len__(self) -> int:
+        return len(self._queue)

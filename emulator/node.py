@@ -1,9 +1,10 @@
 """The emulator process (``hil emulator``): drive, encoder and gauge amplifier as CAN nodes.
 
 Every 2 ms tick, on an absolute deadline: SYNC, ENCODER and GAUGE of the state at the tick go out
-first (pre-encoded at the end of the previous tick), then the newest valid DRIVE_CMD is handed to
-the drive state machine, the plant advances one tick, DRIVE_STATUS (10 ms) and HEARTBEAT (100 ms)
-go out at their periods and the ground truth row is recorded. Between ticks the node receives and
+first (pre-encoded at the end of the previous tick), then the newest valid DRIVE_CMD due at the
+tick (its SyncTick, emulator.drive.SetPointQueue) is handed to the drive state machine, the plant
+advances one tick, DRIVE_STATUS (10 ms) and HEARTBEAT (100 ms) go out at their periods and the
+ground truth row is recorded. Between ticks the node receives and
 checks frames (E2E, length, range, id); rejected frames are dropped and counted.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import queue
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any
 import can
 
 from emulator.clock import RigClock
-from emulator.drive import Drive
+from emulator.drive import Drive, SetPointQueue
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
 from emulator.truth import TRUTH_COLUMNS
@@ -67,9 +68,10 @@ class EmulatorNode:
         self.truth = CsvRecorder(trace_path, TRUTH_COLUMNS) if trace_path else None
         self.on_second = on_second
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
-        self._commands: deque[tuple[float, dict[str, float]]] = deque()
+        self._commands: SetPointQueue[dict[str, float]] = SetPointQueue(
+            ticks(cfg["timing"]["set_point_max_lead_s"]))
         self._wall_minus_clock = 0.0
-        self._cmd_sync_tick = -1
+        self._cmd_due_tick = -1
         self._next_frames: list[tuple[str, can.Message]] = []
         self._stop = False
         self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
@@ -115,13 +117,19 @@ class EmulatorNode:
             if self.truth:
                 self.truth.close()
 
+    @property
+    def rx_dropped(self) -> int:
+        """Frames rejected: by the checker, and DRIVE_CMDs due too far ahead (out of range)."""
+        return self.checker.dropped + self._commands.too_early
+
     def snapshot(self) -> dict[str, Any]:
         """Counters and timing so far, for live summaries and reports."""
         return {
             "t_s": (self.clock.tick + 1) * TS_S,
             "sent": dict(self.sent),
             "received": dict(self.checker.counts),
-            "dropped": self.checker.dropped,
+            "dropped": self.rx_dropped,
+            "too_early": self._commands.too_early,
             "lost_frames": self.checker.lost_frames,
             "lateness": self.clock.stats().as_dict(),
             "drive_state": self.drive.state,
@@ -172,7 +180,7 @@ class EmulatorNode:
         theta_m = self.plant.theta_m
         cmd = self._newest_command(tick)
         if cmd is not None:
-            self._cmd_sync_tick = int(cmd["SyncTick"])
+            self._cmd_due_tick = int(cmd["SyncTick"])
             self.drive.command(now, cmd["ThetaMRef"], bool(cmd["Enable"]),
                                bool(cmd["FaultReset"]), theta_m)
         set_point = self.drive.tick(now, theta_m)
@@ -182,7 +190,7 @@ class EmulatorNode:
                               self.plant.theta_t,
                               self.plant.gauge_torque, self._sample[1], self._sample[0],
                               self.plant.params.payload_kg, self._voltage, self.drive.state,
-                              self.drive.fault_code, self._cmd_sync_tick))
+                              self.drive.fault_code, self._cmd_due_tick))
         self.plant.step(set_point)
         self.gauge.advance(TS_S)
 
@@ -191,7 +199,7 @@ class EmulatorNode:
         return {"State": self.drive.state, "FaultCode": self.drive.fault_code,
                 "MotorVoltage": max(-limit, min(limit, self._voltage)),
                 "VoltageSaturated": int(self.plant.saturated),
-                "RxDropped": self.checker.dropped % 65536, "SyncTick": tick & 0xFF}
+                "RxDropped": self.rx_dropped % 65536, "SyncTick": tick & 0xFF}
 
     def _send(self, name: str, **signals: float) -> None:
         self.bus.send(self._maybe_corrupt(self.frames.encode(name, **signals)))
@@ -206,13 +214,10 @@ class EmulatorNode:
     # -- between ticks ----------------------------------------------------------------------------
 
     def _newest_command(self, tick: int) -> dict[str, float] | None:
-        """The newest valid DRIVE_CMD that had arrived by this tick's deadline (by its receive
-        timestamp), so a stall of this process does not change which set point each tick got."""
-        deadline_wall = self.clock.deadline(tick) + self._wall_minus_clock
-        newest = None
-        while self._commands and self._commands[0][0] <= deadline_wall:
-            newest = self._commands.popleft()[1]
-        return newest
+        """The newest valid DRIVE_CMD due at this tick that had arrived by its deadline (by its
+        receive timestamp), so a stall of this process does not change which set point each tick
+        got."""
+        return self._commands.take(tick, self.clock.deadline(tick) + self._wall_minus_clock)
 
     def _receive(self, timeout_s: float) -> None:
         frame = self.bus.recv(timeout_s)
@@ -225,4 +230,5 @@ class EmulatorNode:
             return
         checked = self.checker.check(frame)
         if checked.accepted and frame.arbitration_id == self._drive_cmd_id:
-            self._commands.append((frame.timestamp, checked.signals))
+            self._commands.push(max(self.clock.tick, 0), int(checked.signals["SyncTick"]),
+                                checked.signals, frame.timestamp)

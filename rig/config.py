@@ -26,6 +26,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "bus.port": (int, (1024, 65535)),
     "bus.bitrate": (int, (10_000, 1_000_000)),
     "timing.watchdog_s": (float, (0.004, 10.0)),
+    "timing.set_point_max_lead_s": (float, (0.004, 10.0)),
     "timing.sensor_stale_s": (float, (0.002, 10.0)),
     "timing.late_threshold_s": (float, (1e-6, 0.002)),
     "timing.spin_s": (float, (0.0, 0.002)),
@@ -61,6 +62,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "link.ack_timeout_s": (float, (0.01, 600.0)),
     "link.release_from": (str, ("stamp", "arrival")),
     "link.stamp_max_age_s": (float, (0.0, 5.0)),
+    "link.playout_lead_s": (float, (0.0, 5.0)),
     "link.security.mode": (str, ("auto", "off", "tls-password", "mtls")),
     "link.security.ca_file": (str, None),
     "link.security.listen_cert_file": (str, None),
@@ -207,6 +209,16 @@ def validate(data: dict[str, Any], source: str = "hil.toml") -> None:
         if value is MISSING:
             raise ConfigError(source, key, MISSING, "missing key")
         _set(data, key, _check(source, key, value, kind, rule))
+    _check_together(source, data)
+
+
+def _check_together(source: str, data: dict[str, Any]) -> None:
+    """Rules across keys."""
+    lead, most = data["link"]["playout_lead_s"], data["timing"]["set_point_max_lead_s"]
+    if lead >= most:
+        raise ConfigError(source, "link.playout_lead_s", lead,
+                          f"must be < timing.set_point_max_lead_s ({most:g}): the drive drops "
+                          "commands due further ahead")
 
 
 def _flatten(node: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:

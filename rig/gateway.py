@@ -2,7 +2,10 @@
 
 Frames from ``can/down`` are held for the forward delay, then sent on the rig bus (a DRIVE_CMD's
 delay counts from the deadline of the tick it answers, rig.stamps, unless
-``link.release_from = "arrival"``); frames heard on the rig bus are held for the return delay,
+``link.release_from = "arrival"``). A DRIVE_CMD leaves ``link.playout_lead_s`` before it is due,
+restamped with the tick it is due at: the drive holds it until that tick (a playout buffer,
+emulator.drive.SetPointQueue), so a release late by less than the lead (this host's scheduling
+stalls) does not change the round trip. Frames heard on the rig bus are held for the return delay,
 then published on ``can/up`` (everything due at one release goes out as one sample). Each
 direction is a ``DelayLine`` (order kept, optional jitter and loss, cut-offs). The release loop
 sleeps until the next due time minus ``gateway.spin_s`` and busy-waits the rest; the release
@@ -35,7 +38,15 @@ from typing import Any
 import can
 import numpy as np
 
-from protocol.frames import FrameEncoder, Layout, message, tick_stamp
+from protocol.frames import (
+    TICK_STAMP_MODULO,
+    FrameEncoder,
+    Layout,
+    message,
+    restamp,
+    restampable,
+    tick_stamp,
+)
 from protocol.link import (
     FaultAck,
     FaultCommand,
@@ -193,11 +204,13 @@ def _fileno(bus: can.BusABC) -> int | None:
         return None
 
 
-def _pop_groups(line: DelayLine[can.Message], now: float) -> list[tuple[float, list[can.Message]]]:
-    """Due items of ``line`` grouped by their release time: [(due [s], frames), ...]."""
+def _pop_groups(line: DelayLine[can.Message], now: float
+                ) -> list[tuple[float, list[tuple[float, can.Message]]]]:
+    """Released items of ``line`` grouped by their release time:
+    [(release [s], [(due [s], frame), ...]), ...]."""
     groups = []
-    while (due := line.next_release()) is not None and due <= now:
-        groups.append((due, line.pop_due(due)))
+    while (release := line.next_release()) is not None and release <= now:
+        groups.append((release, line.pop_released(release)))
     return groups
 
 
@@ -215,13 +228,16 @@ class Gateway:
         self.log, self.on_second = log, on_second
         self.keys = LinkKeys(cfg["rig"]["name"])
         self.forward: DelayLine[can.Message] = DelayLine(
-            link["forward_delay_s"], link["jitter_s"], link["loss"], link["seed"])
+            link["forward_delay_s"], link["jitter_s"], link["loss"], link["seed"],
+)
+        self.lead_s = link["playout_lead_s"]
         self.back: DelayLine[can.Message] = DelayLine(
             link["return_delay_s"], link["jitter_s"], link["loss"], link["seed"] + 1)
         self.spin_s = cfg["gateway"]["spin_s"]
         self.stamped = link["release_from"] == "stamp"
         self.rig_clock = TickClock(TS_S, link["stamp_max_age_s"])
         self.answer_lag_s = RecentSamples()
+        self.round_trip_s = RecentSamples()
         self.up_put_s = RecentSamples()
         self.echo = EchoTracker(cfg["bus"]["interface"] == "udp_multicast")
         self.counts: Counter[str] = Counter()
@@ -346,12 +362,12 @@ class Gateway:
             forward = _pop_groups(self.forward, now)
             due = self._up_group_due()
             back = _pop_groups(self.back, now) if due is not None and due <= now else []
-        for due, frames in forward:
-            for frame in frames:
+        for release, frames in forward:
+            for _, frame in frames:
                 self._maybe_corrupt(frame)
                 t = time.perf_counter()
                 self.echo.record(frame, t)
-                self.release_error_s["forward"].append(t - due)
+                self.release_error_s["forward"].append(t - release)
                 try:
                     self.bus.send(frame)
                     self._log_frame(frame, time.time(), sent=True)
@@ -359,11 +375,12 @@ class Gateway:
                 except can.CanError:
                     self.counts["bus_send_errors"] += 1
         if back:
-            frames = [frame for _, group in back for frame in group]
+            frames = [frame for _, group in back for _, frame in group]
             for frame in frames:
                 self._maybe_corrupt(frame)
             t = time.perf_counter()
-            self.release_error_s["return"].extend(t - due for due, group in back for _ in group)
+            self.release_error_s["return"].extend(t - release for release, group in back
+                                                  for _ in group)
             self._up.put(encode_batch(self._up_seq, frames))
             self.up_put_s.append(time.perf_counter() - t)
             self._up_seq += 1
@@ -419,8 +436,22 @@ class Gateway:
 
     def _push_forward(self, frames: list[can.Message], now: float) -> None:
         for frame in frames:
-            self.forward.push(now, frame, start=self._forward_start(frame, now))
+            start = self._forward_start(frame, now)
+            if self.rig_clock.tick_at(now) is not None and restampable(frame):
+                due = self.forward.push(now, frame, start=start, lead=self.lead_s)
+                if due is not None:
+                    self._restamp(frame, due)
+            else:  # not restamped (no rig clock yet, not a good DRIVE_CMD): leaves when due
+                self.forward.push(now, frame, start=start)
         self.counts["down_frames"] += len(frames)
+
+    def _restamp(self, frame: can.Message, due: float) -> None:
+        """Stamp a DRIVE_CMD with the tick it is due at (the first whose deadline is at or after
+        ``due`` [s]): the drive holds it until then, though it leaves ``lead_s`` earlier."""
+        answered, due_tick = tick_stamp(frame), self.rig_clock.tick_at(due)
+        if answered is not None and due_tick is not None and restamp(frame, due_tick):
+            self.round_trip_s.append(((due_tick - answered) % TICK_STAMP_MODULO) * TS_S)
+            self.counts["restamped"] += 1
 
     def _forward_start(self, frame: can.Message, now: float) -> float:
         """When ``frame``'s forward delay starts (``now`` at the latest; call under the lock).
@@ -597,6 +628,7 @@ class Gateway:
                                                      + list(errors["return"].values))},
             "down_latency": timing_stats_us(self.down_latency_s),
             "answer_lag": timing_stats_us(self.answer_lag_s),
+            "round_trip": timing_stats_us(self.round_trip_s),
             "up_put": timing_stats_us(self.up_put_s),
             "faults": list(self.faults),
         }

@@ -87,24 +87,24 @@ def _timing(folder: Path, trace: dict[str, np.ndarray]) -> dict[str, Any]:
             "loop_latency_p99_ms": (release.get("p99_us") or 0.0) / 1000 if release else None,
             "controller_answer_p50_ms": _ms(answer.get("p50_us")),
             "controller_answer_p99_ms": _ms(answer.get("p99_us")),
-            **_round_trip_figures(trace)}
+            **_set_point_figures(trace)}
 
 
 def _ms(us: float | None) -> float | None:
     return None if us is None else us / 1000
 
 
-def _round_trip_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
-    """How faithful the link was: the share of enabled ticks whose applied set point had the
-    configured round trip (to half a tick), and the p99 / max of its excess [ms]."""
-    enabled = (trace["drive_state"] == ENABLED) & np.isfinite(trace["round_trip_s"])
+def _set_point_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """How faithful the link was: the share of enabled ticks whose applied set point was the one
+    due then (so it had the link's round trip), and the p99 / max of its lateness [ms]."""
+    enabled = (trace["drive_state"] == ENABLED) & np.isfinite(trace["set_point_late_s"])
     if not enabled.any():
-        return {"round_trip_on_time_pct": None, "round_trip_excess_p99_ms": None,
-                "round_trip_excess_max_ms": None}
-    excess = trace["round_trip_s"][enabled] - trace["tau_truth"][enabled]
-    return {"round_trip_on_time_pct": float(np.mean(np.abs(excess) < TS_S / 2) * 100),
-            "round_trip_excess_p99_ms": float(np.percentile(excess, 99) * 1000),
-            "round_trip_excess_max_ms": float(excess.max() * 1000)}
+        return {"set_point_on_time_pct": None, "set_point_late_p99_ms": None,
+                "set_point_late_max_ms": None}
+    late = trace["set_point_late_s"][enabled]
+    return {"set_point_on_time_pct": float(np.mean(late < TS_S / 2) * 100),
+            "set_point_late_p99_ms": float(np.percentile(late, 99) * 1000),
+            "set_point_late_max_ms": float(late.max() * 1000)}
 
 
 def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict[str, Any]:

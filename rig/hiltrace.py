@@ -49,7 +49,7 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
            "gauge_true_nm": truth["gauge_true_nm"][keep],
            "gauge_meas_nm": truth["gauge_meas_nm"][keep], "encoder_rad": truth["encoder_rad"][keep],
            "payload_kg": truth["payload_kg"][keep], "drive_state": truth["drive_state"][keep],
-           "round_trip_s": _applied_round_trip(ticks, truth.get("cmd_sync_tick"), keep)}
+           "set_point_late_s": _set_point_lateness(ticks, truth.get("cmd_due_tick"), keep)}
     index = {int(k): i for i, k in enumerate(ticks)}
     for name in CONTROLLER_COLUMNS:
         out[name] = np.full(len(ticks), np.nan)
@@ -72,10 +72,11 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
     return out
 
 
-def _applied_round_trip(ticks: np.ndarray, stamps: np.ndarray | None, keep: np.ndarray
+def _set_point_lateness(ticks: np.ndarray, stamps: np.ndarray | None, keep: np.ndarray
                         ) -> np.ndarray:
-    """Round trip [s] of the set point the drive applied at each tick: its tick minus the tick
-    the DRIVE_CMD answered (its SyncTick stamp, low 16 bits); nan before the first command."""
+    """How late [s] the drive applied the set point it applied at each tick: its tick minus the
+    tick the gateway made the DRIVE_CMD due at (its SyncTick stamp, low 16 bits; 0 = on time);
+    nan before the first command."""
     if stamps is None:
         return np.full(len(ticks), np.nan)
     stamp = stamps[keep].astype(int)

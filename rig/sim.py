@@ -2,9 +2,11 @@
 delay line and the controller core in one process, deterministic for a seed.
 
 Timing mirrors the bus: the sensors of tick k reach the controller after the return delay, its
-set point of tick k leaves at once and reaches the drive after the forward delay plus one tick of
-transport (on the bus the drive applies a DRIVE_CMD at the tick after it arrives). The true round
-trip the controller sees is therefore (d_forward + d_return + 1)·Ts.
+set point of tick k leaves at once and is due at the drive after the forward delay plus one tick
+of transport (on the bus the drive applies a DRIVE_CMD at the tick after it lands). The true round
+trip the controller sees is therefore (d_forward + d_return + 1)·Ts. As on the bus, the link
+releases each set point ``link.playout_lead_s`` before it is due and the drive holds it until then
+(emulator.drive.SetPointQueue), so a host stall (``[sil]``) shorter than that lead changes nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from controller.core import ControllerCore
-from emulator.drive import FAULT, Drive
+from emulator.drive import FAULT, Drive, SetPointQueue
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
 from protocol.timing import TS_S
@@ -54,8 +56,8 @@ class SimResult:
 
 class HostStalls:
     """The bus run's host stalls, for SIL: at ``rate_hz`` the link's forward release stops for
-    an exponential time of mean ``mean_s`` [s]; the set points due meanwhile reach the drive
-    together when it ends (the drive takes the newest). ``rate_hz = 0``: none (the default)."""
+    an exponential time of mean ``mean_s`` [s]; the set points released meanwhile reach the drive
+    together when it ends (the drive takes the newest due). ``rate_hz = 0``: none (the default)."""
 
     def __init__(self, rate_hz: float, mean_s: float, seed: int) -> None:
         self._p = rate_hz * TS_S
@@ -70,7 +72,7 @@ class HostStalls:
         return cls(s["stall_rate_hz"], s["stall_mean_s"], cfg["link"]["seed"] + 7)
 
     def holds(self, k: int) -> bool:
-        """True when tick ``k``'s due set points are held back."""
+        """True when tick ``k``'s released set points are held back."""
         if k >= self._until and self._p > 0 and self._rng.random() < self._p:
             self._until = k + 1 + int(self._rng.exponential(self._mean_ticks))
         held = k < self._until
@@ -88,6 +90,8 @@ class _Rig:
         self.encoder = Encoder.from_config(cfg)
         self.gauge = GaugeAmplifier.from_config(cfg)
         self.drive = Drive(watchdog_s=cfg["timing"]["watchdog_s"])
+        self.set_points: SetPointQueue[float] = SetPointQueue(
+            round(cfg["timing"]["set_point_max_lead_s"] / TS_S))
 
     def sense(self) -> tuple[float, float]:
         return self.encoder.read(self.plant.theta_m), self.gauge.read(self.plant.gauge_torque)[0]
@@ -115,6 +119,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     link = cfg["link"]
     d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)
     forward: DelayLine[float] = DelayLine(d_fwd + 1)
+    lead = round(link["playout_lead_s"] / TS_S)
     back: DelayLine[tuple[float, float]] = DelayLine(d_ret)
     stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)
@@ -140,12 +145,14 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
         else:
             u = core.coast()
         step_ns[k] = clock() - t0
-        forward.push(k, u)
-        due = [] if stalls.holds(k) else forward.pop_due(k)
+        forward.push(k, u, lead=lead)
+        if not stalls.holds(k):
+            for due, set_point in forward.pop_released(k):
+                rig.set_points.push(k, round(due), set_point)
         plant = rig.plant
         row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
                plant.theta_t)
-        applied = rig.advance(now, due[-1] if due else None)
+        applied = rig.advance(now, rig.set_points.take(k))
         rows.append((*row, applied, *core.trace_row(), (forward.delay + back.delay) * TS_S,
                      plant.params.payload_kg, rig.drive.state))
         if progress and k % 5000 == 0:

@@ -52,6 +52,14 @@ class TickClock:
         """Local time of tick 0's deadline [s] (inf before the first SYNC)."""
         return min(self._min_now, self._min_before)
 
+    def tick_at(self, t: float) -> int | None:
+        """The first tick (full count) whose deadline is at or after local time ``t`` [s]: the
+        tick a frame landing at ``t`` is taken at; None before the first SYNC."""
+        phase = self.phase_s
+        if self.newest is None or phase == math.inf:
+            return None
+        return math.ceil((t - phase) / self.ts_s - 1e-9)
+
     def up_delay_of(self, stamp: int) -> float | None:
         """How long the SYNC whose low 16 bits are ``stamp`` was held on its way up [s]."""
         d = self._up_delay[stamp % TICK_STAMP_MODULO]

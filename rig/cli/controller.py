@@ -26,6 +26,8 @@ from protocol.operator import decode_ref, encode_telemetry
 from protocol.security import LinkSecurity
 from rig import config
 
+FIT_WORKER_START_S = 30.0  # the controller waits this long for its fit worker before going alive
+
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p = subparsers.add_parser("controller", parents=[common], help="run the controller process")
@@ -65,8 +67,7 @@ def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
     if site == "rig":
         return open_bus(cfg["bus"])
     return can.Bus(interface="zenoh", channel=f"hil/{cfg['rig']['name']}",
-                   endpoint=cfg["link"]["endpoint"], alive="controller",
-                   security=LinkSecurity.from_config(cfg))
+                   endpoint=cfg["link"]["endpoint"], security=LinkSecurity.from_config(cfg))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,12 +84,13 @@ def run(args: argparse.Namespace) -> int:
         return 1
     reference = Reference()
     subscriber = session.declare_subscriber(keys.ref, reference.on_sample)
-    token = session.liveliness().declare_token(keys.alive("controller")) \
-        if args.site == "rig" else None
     publisher = session.declare_publisher(keys.telemetry("controller"))
     tuned = tune_for_realtime(cfg["controller"]["realtime_priority"], all_threads=True)
     node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference,
                           lambda values: publisher.put(encode_telemetry(values)), args.trace)
+    if not node.fits.wait_ready(FIT_WORKER_START_S):
+        print("controller: the fit worker is not up yet; going on", file=sys.stderr)
+    token = session.liveliness().declare_token(keys.alive("controller"))  # ready: hil run starts
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: node.stop())
     if not args.quiet:

@@ -38,3 +38,31 @@ def test_out_of_range_values_are_refused_with_the_signal_named() -> None:
         FrameEncoder().encode("DRIVE_CMD", ThetaMRef=7.0)
     with pytest.raises(ValueError, match="DRIVE_STATUS.*State"):
         FrameEncoder().encode("DRIVE_STATUS", State=3)
+
+
+def test_a_restamped_drive_cmd_checks_keeps_its_counter_and_carries_the_new_tick() -> None:
+    from protocol.frames import FrameChecker, FrameEncoder, restamp
+
+    enc, checker = FrameEncoder(), FrameChecker()
+    for i in range(20):
+        frame = enc.encode("DRIVE_CMD", ThetaMRef=0.1 * i - 1, Enable=1, SyncTick=i)
+        counter = frame.data[1] & 0x0F
+        assert restamp(frame, 65_530 + 3 * i)
+        checked = checker.check(frame)
+        assert checked.verdict == "ok", "CRC valid again, counter sequence unbroken"
+        assert checked.signals["SyncTick"] == (65_530 + 3 * i) % 65_536
+        assert checked.signals["ThetaMRef"] == pytest.approx(0.1 * i - 1, abs=1e-5)
+        assert frame.data[1] & 0x0F == counter
+
+
+def test_restamp_leaves_bad_and_other_frames_as_they_are() -> None:
+    from protocol.frames import FrameEncoder, restamp
+
+    enc = FrameEncoder()
+    bad = enc.encode("DRIVE_CMD", ThetaMRef=0.5, SyncTick=7)
+    bad.data[0] ^= 0xFF
+    before = bytes(bad.data)
+    assert not restamp(bad, 100) and bytes(bad.data) == before, "a forwarder never repairs"
+    sync = enc.encode("SYNC", Tick=7)
+    before = bytes(sync.data)
+    assert not restamp(sync, 100) and bytes(sync.data) == before

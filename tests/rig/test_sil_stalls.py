@@ -23,18 +23,33 @@ def test_stalls_hold_the_expected_share_of_ticks() -> None:
     assert not any(HostStalls(0.0, 0.01, 3).holds(k) for k in range(10_000))
 
 
-def nominal_with_stalls(extra: dict) -> dict:
+def nominal(extra: dict):
     scen = scenario.load("paper-nominal")
-    cfg = scen.config(config.load(REPO / "hil.toml"), {"sil.stall_rate_hz": 20.0, **extra})
+    cfg = scen.config(config.load(REPO / "hil.toml"), extra)
     result = simulate(cfg, scen)
-    return evaluate(result, scen, mode="hil")
+    return result, evaluate(result, scen, mode="hil")
 
 
-def test_moves_stay_damped_under_host_stalls() -> None:
+def test_stalls_shorter_than_the_playout_lead_change_nothing() -> None:
+    """Set points leave the link link.playout_lead_s (0.3 s) before they are due and the drive
+    holds them till then: 20 stalls a second of 20 ms mean leave every tick as it was. Released
+    at their due time (lead 0), the same stalls wreck the moves."""
+    calm, _ = nominal({})
+    stalled, _ = nominal({"sil.stall_rate_hz": 20.0, "sil.stall_mean_s": 0.02})
+    applied = "theta_m_ref_applied_rad"
+    assert np.array_equal(stalled.trace[applied], calm.trace[applied])
+    assert np.array_equal(stalled.trace["theta_t_rad"], calm.trace["theta_t_rad"])
+    _, unbuffered = nominal({"sil.stall_rate_hz": 20.0, "sil.stall_mean_s": 0.02,
+                             "link.playout_lead_s": 0.0})
+    assert unbuffered["summary"]["moves.overshoot_pct_max"] > 20.0, "what the lead prevents"
+
+
+def test_moves_stay_damped_under_host_stalls_without_a_playout_lead() -> None:
     """Stalls make prediction-error spikes; the 0.3 s error window does not take them for a
     plant change (with 0.1 s it did: Kd went to 0 and the next move overshot by ~56 %)."""
-    metrics = nominal_with_stalls({})
+    unbuffered = {"sil.stall_rate_hz": 20.0, "link.playout_lead_s": 0.0}
+    _, metrics = nominal(unbuffered)
     assert metrics["summary"]["moves.overshoot_pct_max"] <= 5.0
     assert metrics["summary"]["moves.settling_excess_s_max"] <= 1.2
-    short = nominal_with_stalls({"supervisor.error_window_s": 0.1})
+    _, short = nominal({**unbuffered, "supervisor.error_window_s": 0.1})
     assert short["summary"]["moves.overshoot_pct_max"] > 20.0, "the failure this guards against"

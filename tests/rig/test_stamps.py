@@ -74,16 +74,29 @@ def test_echoes_are_consumed_once_even_when_identical_frames_repeat() -> None:
     assert not EchoTracker(loops_back=False).is_echo(frame, 0.0)
 
 
-def test_the_applied_round_trip_is_read_from_the_stamps_across_the_16_bit_wrap() -> None:
+def test_set_point_lateness_is_read_from_the_due_stamps_across_the_16_bit_wrap() -> None:
     import numpy as np
 
-    from rig.hiltrace import _applied_round_trip
+    from rig.hiltrace import _set_point_lateness
 
     ticks = np.array([65540, 65541, 65542, 65543])
-    stamps = np.array([-1, 65541 - 231, 65541 - 231, (65543 - 231) & 0xFFFF])
-    got = _applied_round_trip(ticks, stamps, np.ones(4, dtype=bool))
+    stamps = np.array([-1, 65541 & 0xFFFF, 65541 & 0xFFFF, (65543 - 3) & 0xFFFF])
+    got = _set_point_lateness(ticks, stamps, np.ones(4, dtype=bool))
     assert np.isnan(got[0])
-    assert got[1:] == pytest.approx([231 * TS, 232 * TS, 231 * TS])
+    assert got[1:] == pytest.approx([0.0, TS, 3 * TS])
+
+
+def test_the_rig_clock_gives_the_tick_a_frame_landing_at_a_time_is_taken_at() -> None:
+    from rig.stamps import TickClock
+
+    clock = TickClock(TS, max_age_s=1.0)
+    assert clock.tick_at(10.0) is None, "no SYNC heard yet"
+    for tick in range(100, 110):
+        clock.heard(tick, 3.0 + tick * TS + 40e-6)
+    phase = 3.0 + 40e-6
+    assert clock.tick_at(phase + 105 * TS) == 105, "on the deadline: that tick"
+    assert clock.tick_at(phase + 105 * TS + 1e-6) == 106
+    assert clock.tick_at(phase + 336 * TS - 1e-4) == 336
 
 
 def test_timing_samples_stay_bounded_and_live_lines_see_only_new_ones() -> None:
@@ -110,9 +123,10 @@ def gateway_at_rest():
 
 
 def releases(line) -> list[tuple[float, int]]:
+    """(due time, frame id) of everything in ``line``."""
     out = []
-    while (due := line.next_release()) is not None:
-        out += [(due, frame.arbitration_id) for frame in line.pop_due(due)]
+    while (release := line.next_release()) is not None:
+        out += [(due, frame.arbitration_id) for due, frame in line.pop_released(release)]
     return out
 
 
@@ -163,3 +177,51 @@ def test_a_cut_drops_what_arrives_during_it_whatever_its_stamp() -> None:
     line.cut(1.0, 0.3)
     assert line.push(1.1, "during", start=0.99) is None
     assert line.push(1.31, "after", start=1.29) == pytest.approx(1.29 + 0.46)
+
+
+def test_items_leave_the_line_their_lead_before_they_are_due_in_order() -> None:
+    from rig.delayline import DelayLine
+
+    line: DelayLine[str] = DelayLine(0.46)
+    assert line.push(1.0, "a", lead=0.3) == pytest.approx(1.46)
+    line.delay = 0.3
+    assert line.push(1.002, "b", start=1.1, lead=0.3) == pytest.approx(1.46), "never due before a"
+    assert line.next_release() == pytest.approx(1.16)
+    assert line.pop_released(1.159) == []
+    assert line.pop_released(1.16) == [(pytest.approx(1.46), "a"), (pytest.approx(1.46), "b")]
+
+
+def test_an_item_stamped_before_a_queued_one_is_due_at_its_own_time_and_leaves_first() -> None:
+    """A controller's held output stamped with the tick after its last answer, then the late
+    answers to the sensors it waited for: each due one round trip after its own stamp."""
+    from rig.delayline import DelayLine
+
+    line: DelayLine[str] = DelayLine(0.46)
+    line.push(1.05, "hold", start=1.0, lead=0.3)
+    assert line.push(1.06, "answer", start=0.99, lead=0.3) == pytest.approx(1.45)
+    assert line.pop_released(2.0) == [(pytest.approx(1.45), "answer"),
+                                       (pytest.approx(1.46), "hold")]
+
+
+def test_commands_leave_early_restamped_only_when_the_rig_clock_is_known() -> None:
+    """Without SYNCs heard, a DRIVE_CMD keeps its stamp and leaves when it is due (the drive takes
+    it at once); with them it leaves playout_lead_s early, stamped with the tick it is due at."""
+    from protocol.frames import FrameChecker
+
+    gw, bus, delay = gateway_at_rest()
+    try:
+        enc, checker = FrameEncoder(), FrameChecker()
+        gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=7)], 1.0)
+        assert gw.forward.next_release() == pytest.approx(1.0 + delay), "no rig clock: not early"
+        gw.forward.pop_released(10.0)
+        for tick in range(100):
+            gw.rig_clock.heard(tick, 20.0 + tick * TS, 0.0)
+        gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=95)], 20.0 + 95 * TS + 0.003)
+        release = gw.forward.next_release()
+        [(due, frame)] = gw.forward.pop_released(30.0)
+        assert release == pytest.approx(due - gw.lead_s) and gw.lead_s > 0
+        checked = checker.check(frame)
+        assert checked.verdict == "ok"
+        assert checked.signals["SyncTick"] == 95 + round(delay / TS) + 1
+    finally:
+        bus.shutdown()

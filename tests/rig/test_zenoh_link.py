@@ -37,6 +37,7 @@ DRIVE_CMD = message("DRIVE_CMD").frame_id
 DRIVE_STATUS = message("DRIVE_STATUS")
 HEARTBEAT_GATEWAY = message("HEARTBEAT_GATEWAY").frame_id
 SYNC_ID = message("SYNC").frame_id
+ANSWER_MODULO, ANSWER_RAD_PER_TICK = 6000, 1e-3  # a late answer's set point names its tick
 DISABLED, ENABLED, FAULT = 0, 1, 2
 WATCHDOG = 1
 WATCHDOG_S = 0.2  # hil.toml timing.watchdog_s
@@ -362,8 +363,9 @@ def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(po
 
 def answer_late_in_bursts(bus: can.BusABC, seconds: float, burst_ticks: int) -> int:
     """A stalling controller: each SYNC heard through the link is answered with a DRIVE_CMD
-    stamped with its tick, but the answers go out in bursts every ``burst_ticks`` SYNCs (the
-    oldest ``burst_ticks`` ticks late). Returns the number of answers sent."""
+    stamped with its tick and carrying it as its set point (ANSWER_RAD_PER_TICK per tick, modulo
+    ANSWER_MODULO), but the answers go out in bursts every ``burst_ticks`` SYNCs (the oldest
+    ``burst_ticks`` ticks late). Returns the number of answers sent."""
     encoder, queued, sent = FrameEncoder(), [], 0
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -373,17 +375,18 @@ def answer_late_in_bursts(bus: can.BusABC, seconds: float, burst_ticks: int) -> 
         queued.append(int.from_bytes(frame.data[2:6], "little"))
         if len(queued) >= burst_ticks:
             for tick in queued:
-                bus.send(encoder.encode("DRIVE_CMD", ThetaMRef=0.0, Enable=1,
-                                        SyncTick=tick & 0xFFFF))
+                bus.send(encoder.encode("DRIVE_CMD", Enable=1, SyncTick=tick & 0xFFFF,
+                                        ThetaMRef=(tick % ANSWER_MODULO) * ANSWER_RAD_PER_TICK))
             sent += len(queued)
             queued.clear()
     return sent
 
 
-def test_a_late_command_is_released_one_round_trip_after_the_tick_it_answers(port, tmp_path):
-    """link.release_from = stamp (the default): answers sent up to 50 ms late are still taken
+def test_a_late_command_is_applied_one_round_trip_after_the_tick_it_answers(port, tmp_path):
+    """link.release_from = stamp (the default): answers sent up to 50 ms late are still applied
     by the drive exactly forward delay + 1 tick after the tick they answer (timed from their
-    arrival, they would be taken 0-25 ticks later than that)."""
+    arrival, they would be 0-25 ticks later than that). Which answer the drive applied is read
+    from the set point it applied, so the gateway's restamping is checked, not trusted."""
     round_trip = round(FORWARD_DELAY_S / TS_S) + 1
     gateway = start_gateway(port, tmp_path)
     emulator = start_hil("emulator", "--quiet", "--duration", "14", "--trace",
@@ -399,12 +402,17 @@ def test_a_late_command_is_released_one_round_trip_after_the_tick_it_answers(por
         assert stop(gateway) == 0
     assert sent > 2000
     truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
-    stamp = truth["cmd_sync_tick"].astype(int)
-    taken = np.nonzero((np.diff(stamp) != 0) & (stamp[1:] >= 0))[0] + 1
-    lag = (truth["tick"][taken].astype(int) - stamp[taken]) % (1 << 16)
+    enabled = truth["drive_state"] == ENABLED
+    answered = np.round(truth["theta_m_ref_rad"] / ANSWER_RAD_PER_TICK).astype(int)
+    tick = truth["tick"].astype(int)
+    taken = np.nonzero(enabled[1:] & enabled[:-1] & (np.diff(answered) != 0))[0] + 1
+    lag = (tick[taken] - answered[taken]) % ANSWER_MODULO
     on_time = np.mean(lag == round_trip)
     print(f"\n{len(taken)} commands taken: lag {np.percentile(lag, [5, 50, 95])} ticks,"
-          f" {on_time:.1%} exactly {round_trip}")
+          f" {on_time:.1%} exactly {round_trip}, max {lag.max()}")
+    assert len(taken) > 0.9 * sent, "nearly every answer applied, few superseded"
     assert np.median(lag) == round_trip
-    assert on_time > 0.8, "host stalls of the gateway make a few late, not most"
-    assert lag.min() == round_trip, "no command taken before its round trip"
+    assert on_time > 0.95, "the drive holds what the gateway releases early till it is due"
+    assert lag.min() == round_trip, "no command applied before its round trip"
+    late = (tick[taken] - truth["cmd_due_tick"][taken].astype(int)) % (1 << 16)
+    assert np.array_equal(late == 0, lag == round_trip), "the due stamp tells the late ones"
