@@ -70,7 +70,6 @@ class EmulatorNode:
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
         self._commands: SetPointQueue[dict[str, float]] = SetPointQueue(
             ticks(cfg["timing"]["set_point_max_lead_s"]))
-        self._wall_minus_clock = 0.0
         self._cmd_due_tick = -1
         self._next_frames: list[tuple[str, can.Message]] = []
         self._stop = False
@@ -96,7 +95,6 @@ class EmulatorNode:
         second = ticks(1.0)
         self._prepare_sensor_frames(0)
         self.clock.start()
-        self._wall_minus_clock = time.time() - time.perf_counter()
         try:
             while not self._stop:
                 tick = self.clock.wait(self._receive)
@@ -216,8 +214,10 @@ class EmulatorNode:
     def _newest_command(self, tick: int) -> dict[str, float] | None:
         """The newest valid DRIVE_CMD due at this tick that had arrived by its deadline (by its
         receive timestamp), so a stall of this process does not change which set point each tick
-        got."""
-        return self._commands.take(tick, self.clock.deadline(tick) + self._wall_minus_clock)
+        got. Receive timestamps are wall time, the rig clock is monotonic: the offset between them
+        is read afresh each tick (a VM's wall clock is slewed: 0.5 % here, 0.2 s in a 40 s run)."""
+        wall_minus_clock = time.time() - time.perf_counter()
+        return self._commands.take(tick, self.clock.deadline(tick) + wall_minus_clock)
 
     def _receive(self, timeout_s: float) -> None:
         frame = self.bus.recv(timeout_s)

@@ -4,8 +4,9 @@ Time is counted in ticks of the rig clock (SIL) or in seconds (gateway); the lin
 A delay change applies to items pushed after it; order is kept (an item is never due before one
 that started earlier), so a delay decrease makes the queued items due together. An item's delay
 may start before its push (``start``, a stamp): one that started before an item already queued
-(it overtook it on the way in) is due at its own time and leaves in due order. Optional uniform
-jitter and loss come from a seeded generator; a cut-off drops everything pushed while it lasts.
+(it overtook it on the way in) is due at its own time, but leaves after it: the line is a FIFO,
+so what it carries (E2E alive counters) keeps its order. Optional uniform jitter and loss come
+from a seeded generator; a cut-off drops everything pushed while it lasts.
 
 An item is *due* at push time + delay; it *leaves* the line ``lead`` earlier (per item, 0 by
 default), for a receiver that holds it until it is due (the drive's set-point queue,
@@ -56,15 +57,8 @@ class DelayLine(Generic[T]):
         if start >= self._last_start:
             due = max(due, self._last_due)
             self._last_start, self._last_due = start, due
-        self._insert((due - lead, due, item))
+        self._queue.append((due - lead, due, item))
         return due
-
-    def _insert(self, entry: tuple[float, float, T]) -> None:
-        """Queue ``entry`` in release order (from the tail: an overtaking item is near it)."""
-        i = len(self._queue)
-        while i > 0 and self._queue[i - 1][0] > entry[0]:
-            i -= 1
-        self._queue.insert(i, entry)
 
     def group_end(self, gap: float) -> float | None:
         """Release time of the last item of the head group: items whose release times are less
@@ -81,7 +75,8 @@ class DelayLine(Generic[T]):
         return [item for _, item in self.pop_released(now)]
 
     def pop_released(self, now: float) -> list[tuple[float, T]]:
-        """(due time, item) of the items whose release time has come, oldest first."""
+        """(due time, item) of the items whose release time has come, oldest first (an item
+        whose release time has come waits for the ones queued before it)."""
         out = []
         while self._queue and self._queue[0][0] <= now:
             _, due, item = self._queue.popleft()

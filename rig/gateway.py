@@ -44,7 +44,6 @@ from protocol.frames import (
     Layout,
     message,
     restamp,
-    restampable,
     tick_stamp,
 )
 from protocol.link import (
@@ -435,14 +434,16 @@ class Gateway:
             self._waker.wake()
 
     def _push_forward(self, frames: list[can.Message], now: float) -> None:
+        """Queue frames from can/down. Once the rig clock is known every frame leaves lead_s
+        before it is due (a FIFO: one that did not would hold back the commands after it) and a
+        DRIVE_CMD is restamped with its due tick; a frame the drive cannot hold (a bad one) is
+        rejected there anyway. Before that, frames leave when due, as they came."""
+        clock_known = self.rig_clock.tick_at(now) is not None
+        lead = self.lead_s if clock_known else 0.0
         for frame in frames:
-            start = self._forward_start(frame, now)
-            if self.rig_clock.tick_at(now) is not None and restampable(frame):
-                due = self.forward.push(now, frame, start=start, lead=self.lead_s)
-                if due is not None:
-                    self._restamp(frame, due)
-            else:  # not restamped (no rig clock yet, not a good DRIVE_CMD): leaves when due
-                self.forward.push(now, frame, start=start)
+            due = self.forward.push(now, frame, start=self._forward_start(frame, now), lead=lead)
+            if due is not None and clock_known:
+                self._restamp(frame, due)
         self.counts["down_frames"] += len(frames)
 
     def _restamp(self, frame: can.Message, due: float) -> None:

@@ -39,3 +39,26 @@ def test_node_on_virtual_bus_serves_ticks_and_applies_faults(tmp_path):
     assert node.plant.params.payload_kg == 0.1
     ticks = [c.signals["Tick"] for c in frames if c.name == "SYNC"]
     assert np.all(np.diff(ticks) == 1)
+
+
+def test_commands_are_judged_by_arrival_whatever_the_wall_clock_slew(monkeypatch):
+    """Receive timestamps are wall time: a wall clock slewed 0.2 s ahead of the monotonic rig
+    clock since the start (a VM here did that in 40 s) must not make a command that arrived in
+    time look late."""
+    import time
+
+    import emulator.node as node_module
+
+    cfg = config.load(overrides=["bus.interface=virtual", "bus.channel=test-slew"])
+    bus = open_bus(cfg["bus"])
+    try:
+        node = EmulatorNode(cfg, bus)
+        node.clock.start()
+        slew = 0.2
+        monkeypatch.setattr(node_module.time, "time", lambda: time.perf_counter() + 1e9 + slew)
+        tick = 10
+        arrived = node.clock.deadline(tick) + 1e9 + slew - 0.001  # 1 ms before the deadline
+        node._commands.push(tick, tick, {"ThetaMRef": 0.1}, arrived)
+        assert node._newest_command(tick) == {"ThetaMRef": 0.1}
+    finally:
+        bus.shutdown()

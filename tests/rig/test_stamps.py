@@ -191,21 +191,24 @@ def test_items_leave_the_line_their_lead_before_they_are_due_in_order() -> None:
     assert line.pop_released(1.16) == [(pytest.approx(1.46), "a"), (pytest.approx(1.46), "b")]
 
 
-def test_an_item_stamped_before_a_queued_one_is_due_at_its_own_time_and_leaves_first() -> None:
+def test_an_item_stamped_before_a_queued_one_is_due_at_its_own_time_but_leaves_after_it() -> None:
     """A controller's held output stamped with the tick after its last answer, then the late
-    answers to the sensors it waited for: each due one round trip after its own stamp."""
+    answer to the sensors it waited for: each due one round trip after its own stamp, in the
+    order they came (E2E alive counters)."""
     from rig.delayline import DelayLine
 
     line: DelayLine[str] = DelayLine(0.46)
     line.push(1.05, "hold", start=1.0, lead=0.3)
     assert line.push(1.06, "answer", start=0.99, lead=0.3) == pytest.approx(1.45)
-    assert line.pop_released(2.0) == [(pytest.approx(1.45), "answer"),
-                                       (pytest.approx(1.46), "hold")]
+    assert line.pop_released(1.155) == [], "waits for the hold"
+    assert line.pop_released(1.16) == [(pytest.approx(1.46), "hold"),
+                                       (pytest.approx(1.45), "answer")]
 
 
-def test_commands_leave_early_restamped_only_when_the_rig_clock_is_known() -> None:
+def test_frames_leave_early_and_commands_are_restamped_only_when_the_rig_clock_is_known() -> None:
     """Without SYNCs heard, a DRIVE_CMD keeps its stamp and leaves when it is due (the drive takes
-    it at once); with them it leaves playout_lead_s early, stamped with the tick it is due at."""
+    it at once); with them it leaves playout_lead_s early, stamped with the tick it is due at, and
+    so does a heartbeat riding with it (else it would hold the commands after it back)."""
     from protocol.frames import FrameChecker
 
     gw, bus, delay = gateway_at_rest()
@@ -223,5 +226,12 @@ def test_commands_leave_early_restamped_only_when_the_rig_clock_is_known() -> No
         checked = checker.check(frame)
         assert checked.verdict == "ok"
         assert checked.signals["SyncTick"] == 95 + round(delay / TS) + 1
+        now = 20.0 + 96 * TS + 0.003
+        gw._push_forward([enc.encode("HEARTBEAT_CONTROLLER", NodeState=1)], now)
+        gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=96)], now)
+        releases = [gw.forward.next_release()]
+        [(beat_due, _)] = gw.forward.pop_released(releases[0])
+        assert releases[0] == pytest.approx(beat_due - gw.lead_s)
+        assert gw.forward.next_release() == pytest.approx(beat_due + TS - gw.lead_s)
     finally:
         bus.shutdown()
