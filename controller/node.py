@@ -61,6 +61,7 @@ class ControllerNode:
         self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
+        self._r_hold: float | None = None
         self._last_tick: int | None = None
         self.coasted = self.filled = 0
         self._last_sample = (0.0, 0.0)
@@ -133,9 +134,7 @@ class ControllerNode:
         """One controller step on the sensors of ``tick``; ticks that never came are filled
         (short gaps) or coasted first, so the model and the estimators stay on the plant's time
         axis."""
-        r = self.reference()
-        if r is None:  # no operator reference yet (e.g. a restarted controller): hold the arm
-            r = theta_m  # where it is, not at 0, and do not take its arrival for a move
+        r = self._reference(theta_m)
         if self._last_tick is not None:
             gap = (tick - self._last_tick - 1) % TICK_STAMP_MODULO
             if gap >= TICK_STAMP_MODULO - 8:
@@ -160,6 +159,20 @@ class ControllerNode:
             if self.publish and self.steps % TELEMETRY_EVERY == 0:
                 self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
                               "stale": self._stale, "steps": self.steps})
+
+    def _reference(self, theta_m: float) -> float:
+        """The operator's tip reference [rad]; before the first one came (e.g. a restarted
+        controller), θm of the first step: the arm is held where it was found, not driven to 0,
+        and the reference's arrival is not taken for an operator move."""
+        r = self.reference()
+        if r is None:
+            if self._r_hold is None:
+                self._r_hold = theta_m
+            return self._r_hold
+        if self._r_hold is not None:
+            self.core.supervisor.take_over_reference(r)
+            self._r_hold = None
+        return r
 
     def _fill(self, gap: int, r: float, theta_m: float, gauge: float) -> None:
         """``gap`` ticks before this one never came: fill them with sensors interpolated between

@@ -76,3 +76,36 @@ def test_without_a_reference_yet_the_arm_is_held_where_it_is() -> None:
         held[name] = node.core.hold()
     assert held["none"] == pytest.approx(0.5, abs=1e-6)
     assert held["zero"] < 0.1
+
+
+def test_the_first_reference_taking_over_the_hold_is_not_an_operator_move() -> None:
+    """Before the first operator reference the node holds the arm where it found it, while the
+    arm settles from a set point before (2 mrad); neither that nor the reference's arrival is
+    an operator move (it would start an identification, and the real move 2.3 s later would
+    not be a new maneuver)."""
+    cfg = load_cfg(estimator__fit_runner="inline")
+    plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS)
+    plant.reset()
+    enc, gauge = Encoder.from_config(cfg), GaugeAmplifier.from_config(cfg)
+    bus = can.Bus(interface="virtual", channel="take-over", receive_own_messages=False)
+    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=lambda: None)
+    line: deque[float] = deque([0.002] * (1 + round(TAU_LINK_S / TS)))  # the arm settles 2 mrad
+    move_tick = round(3.3 / TS)
+    try:
+        for k in range(round(6.0 / TS)):
+            if k == round(1.0 / TS):  # after one round trip: θm jitters under the held loop
+                node.reference = lambda: 0.0
+            if k == move_tick:
+                node.reference = lambda: 0.5
+            node._step(k, enc.read(plant.theta_m), gauge.read(plant.gauge_torque)[0], 0.0)
+            held = node.core.hold()
+            line.append(0.0 if held != held else held)
+            plant.step(line.popleft())
+            gauge.advance(TS)
+    finally:
+        node.fits.close()
+        bus.shutdown()
+    starts = [e["tick"] for e in node.core.restart_events]
+    assert starts and all(t >= move_tick for t in starts), starts
+    locked = {e["kind"] for e in node.core.lock_events if e["tick"] > move_tick}
+    assert locked == {"omega", "tau"}
