@@ -54,12 +54,14 @@ class ControllerCore:
 
     def coast(self, ticks: int = 1) -> float:
         """Ticks whose sensors never came: the model advances with the held output and the
-        supervisor counts the ticks (identification in progress is not fed). Returns θm*."""
+        supervisor counts the ticks (identification in progress is not fed; the loop is open:
+        ``Supervisor.open_loop``). Returns θm*."""
         if self._u != self._u:
             return self._u
         for _ in range(ticks):
             self.smith.coast()
             self.supervisor.tick += 1
+        self.supervisor.open_loop()
         return self._u
 
     def fill(self, r_tip_rad: float, theta_m_rad: float, gauge_nm: float) -> float:

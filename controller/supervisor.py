@@ -25,7 +25,8 @@ encoder θm [rad], the gauge Γ̂ [N·m] and the motor set point θm* = u [rad] 
 * **Prediction-error restart** (§7, §9.5): e = y_meas − G*e^(−τ*s)u of the predictor is notched at
   w* and high-passed to remove −χ/k̂ (:class:`ErrorDetector`); its mean square over
   ``error_window_s`` is compared with ``error_threshold_rad``². The detector is armed when not
-  identifying, ``error_holdoff_s`` after the last restart or retune. A trigger restarts estimator 2
+  identifying, ``error_holdoff_s`` after the last restart, retune or open loop (sensors missing,
+  drive not applying the set points: :meth:`Supervisor.open_loop`). A trigger restarts estimator 2
   at once (free of initial conditions, §4; the mismatch is the excitation) and re-identifies τ, μ
   at once from stored samples (exact method): the last τ_max + ``estimator.oe_history_transient_s``
   of (θm*, θm) are kept every tick, the fit scores the samples from ``error_fit_skip_s`` after the
@@ -395,6 +396,12 @@ class Supervisor:
         if self._hist_fill < self._hist_n:
             self._hist_fill += 1
         self.tick += 1
+
+    def open_loop(self) -> None:
+        """The loop is open this tick (sensors missing, or the drive not applying the set
+        points: its watchdog holds the arm): the prediction error that follows says nothing of
+        the plant, so the error detector is disarmed until ``error_holdoff_s`` after it."""
+        self._armed_from = max(self._armed_from, self.tick + self._holdoff)
 
     def take_over_reference(self, r_rad: float) -> None:
         """The operator's reference replaces a stand-in (a controller holding the arm where it

@@ -221,3 +221,27 @@ def test_paper_tuning_with_the_plain_predictor() -> None:
         assert_locks(run, i, omega_s=0.7, omega_tol=2e-3, tau_s=0.5, tau_tol=1e-2)
     worst = max(m.overshoot for m in move_metrics(run)[1:])
     print(f"worst overshoot after the first lock: {100 * worst:.1f} %")
+
+
+def test_an_open_loop_disarms_the_error_detector_for_the_holdoff() -> None:
+    """Sensors missing or the drive holding the arm (its watchdog): the prediction error after
+    it is not a plant change; the detector is disarmed until error_holdoff_s after it."""
+    from controller.core import ControllerCore
+    from tests.controller.sil import load_cfg
+
+    cfg = load_cfg()
+    core = ControllerCore.from_config(cfg)
+    sup = core.supervisor
+    holdoff = round(cfg["supervisor"]["error_holdoff_s"] / TS)
+    for _ in range(holdoff + 1):
+        core.step(0.0, 0.0, 0.05)
+    assert sup.error_armed
+    core.coast(3)
+    assert not sup.error_armed, "coasting over missing sensors opens the loop"
+    for _ in range(holdoff - 1):
+        core.step(0.0, 0.0, 0.05)
+    assert not sup.error_armed
+    core.step(0.0, 0.0, 0.05)
+    assert sup.error_armed
+    sup.open_loop()
+    assert not sup.error_armed
