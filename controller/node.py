@@ -145,8 +145,6 @@ class ControllerNode:
                 self.core.coast(gap)
                 self.coasted += gap
         self._last_tick, self._last_sample = tick, (theta_m, gauge)
-        if self.commander.drive_state is not None and not self.commander.engaged:
-            self.core.supervisor.open_loop()  # the drive holds the arm: u is not applied
         start = time.perf_counter_ns()
         u = self.core.step(r, theta_m, gauge)
         step_us = (time.perf_counter_ns() - start) / 1e3

@@ -25,8 +25,8 @@ encoder θm [rad], the gauge Γ̂ [N·m] and the motor set point θm* = u [rad] 
 * **Prediction-error restart** (§7, §9.5): e = y_meas − G*e^(−τ*s)u of the predictor is notched at
   w* and high-passed to remove −χ/k̂ (:class:`ErrorDetector`); its mean square over
   ``error_window_s`` is compared with ``error_threshold_rad``². The detector is armed when not
-  identifying, ``error_holdoff_s`` after the last restart, retune or open loop (sensors missing,
-  drive not applying the set points: :meth:`Supervisor.open_loop`). A trigger restarts estimator 2
+  identifying, ``error_holdoff_s`` after the last restart, retune or open loop (sensors missing:
+  :meth:`Supervisor.open_loop`). A trigger restarts estimator 2
   at once (free of initial conditions, §4; the mismatch is the excitation) and re-identifies τ, μ
   at once from stored samples (exact method): the last τ_max + ``estimator.oe_history_transient_s``
   of (θm*, θm) are kept every tick, the fit scores the samples from ``error_fit_skip_s`` after the
@@ -398,9 +398,11 @@ class Supervisor:
         self.tick += 1
 
     def open_loop(self) -> None:
-        """The loop is open this tick (sensors missing, or the drive not applying the set
-        points: its watchdog holds the arm): the prediction error that follows says nothing of
-        the plant, so the error detector is disarmed until ``error_holdoff_s`` after it."""
+        """The loop is open this tick (its sensors are missing, e.g. a link cut): the prediction
+        error when they return says nothing of the plant, so the error detector is disarmed until
+        ``error_holdoff_s`` after it. (Not while the drive's watchdog holds the arm: a delay jump
+        leaves a gap in the set points longer than the watchdog, and the error after it is how
+        the new delay is found at rest.)"""
         self._armed_from = max(self._armed_from, self.tick + self._holdoff)
 
     def take_over_reference(self, r_rad: float) -> None:
