@@ -22,6 +22,11 @@ SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(600)]
 # SIL/HIL agreement: lock values (the HIL round trip carries the transport jitter of the link)
 AGREE_OMEGA_PCT, AGREE_TAU_PCT, AGREE_SETTLING_S = 0.3, 2.0, 0.5
+# ... and settling within AGREE_SETTLING_S or this share of SIL's, whichever is larger: a lightly
+# damped ring (the paper's tuning, zeta ~ 0.06, settling ~6.5 s) leaves its 5 % band at a peak,
+# peaks are 0.27 s apart and each ~17 % below the one before, so a 20-40 % difference in ring
+# amplitude (stick-slip, noise) moves its settling by one or two half periods
+AGREE_SETTLING_REL = 0.1
 
 
 def bus_overrides(port: int) -> list[str]:
@@ -60,4 +65,5 @@ def test_scenario_over_bus_and_link(name, port, tmp_path):
     s_sil = sil["summary"]["moves.settling_excess_s_max"]
     s_hil = hil["summary"]["moves.settling_excess_s_max"]
     if s_sil is not None and s_hil is not None:
-        assert abs(s_hil - s_sil) <= AGREE_SETTLING_S, (s_sil, s_hil)
+        assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), \
+            (s_sil, s_hil)
