@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 HIL    := $(VENV)/bin/hil
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup run test test-hil lint bench clean
+.PHONY: setup run test test-fast test-hil lint bench clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -18,12 +18,17 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(HIL) run paper-nominal
 
-## the test suite (what CI runs); the HIL regression scenarios are `make test-hil`
+## the whole test suite (what CI runs), the HIL regression scenarios included (~11 min on 2 cores)
 test: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q
+
+## everything but the HIL regression scenarios (~4 min)
+test-fast: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q -m "not hil"
 
-## the HIL regression suite alone: every scenario over the real bus and link in real time
+## the HIL regression suite alone: every scenario over the real bus and link in real time (~6 min)
 test-hil: $(STAMP)
 	$(PY) -m pytest -q -m hil
 

@@ -19,7 +19,9 @@ from rig import config, scenario, simrun
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
-pytestmark = [pytest.mark.hil, pytest.mark.timeout(600)]
+# one rerun: a scenario runs in real time on a shared 2-core VM whose scheduling stalls of up to
+# 0.6 s (a controller that falls behind by more than the link delay) are not the rig's to remove
+pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1)]
 # SIL/HIL agreement: lock values (the HIL round trip carries the transport jitter of the link)
 AGREE_OMEGA_PCT, AGREE_TAU_PCT, AGREE_SETTLING_S = 0.3, 2.0, 0.5
 # ... and settling within AGREE_SETTLING_S or this share of SIL's, whichever is larger: a lightly
