@@ -6,6 +6,8 @@ instead shifts every later sample and biases τ. The node runs on a real python-
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
+from typing import Any
 
 import can
 import numpy as np
@@ -23,19 +25,23 @@ TAU_LINK_S = 0.46
 GAP_EVERY, GAP_TICKS = 40, 5  # one 10 ms hole in the sensor stream every 80 ms
 
 
-def first_tau_lock(monkeypatch: pytest.MonkeyPatch, max_fill_ticks: int) -> tuple[float, int]:
-    monkeypatch.setattr(node_module, "MAX_FILL_TICKS", max_fill_ticks)
+def run_node(channel: str, seconds: float, reference: Callable[[int], Callable[[], Any]],
+             sensed: Callable[[int], bool] = lambda k: True, set_point0: float = 0.0
+             ) -> ControllerNode:
+    """A real ControllerNode (virtual bus, inline fits) closing the loop around the SIL plant
+    through a TAU_LINK_S delay line that starts full of ``set_point0`` [rad]; at tick k its
+    reference is ``reference(k)`` and it gets that tick's sensors when ``sensed(k)``."""
     cfg = load_cfg(estimator__fit_runner="inline")
     plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS)
     plant.reset()
     enc, gauge = Encoder.from_config(cfg), GaugeAmplifier.from_config(cfg)
-    bus = can.Bus(interface="virtual", channel="gaps", receive_own_messages=False)
-    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=lambda: 0.0)
-    line: deque[float] = deque([0.0] * (1 + round(TAU_LINK_S / TS)))
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=lambda: None)
+    line: deque[float] = deque([set_point0] * (1 + round(TAU_LINK_S / TS)))
     try:
-        for k in range(round(3.0 / TS)):
-            node.reference = (lambda: 0.5) if k * TS >= 0.2 else (lambda: 0.0)
-            if k % GAP_EVERY >= GAP_TICKS or k < GAP_EVERY:
+        for k in range(round(seconds / TS)):
+            node.reference = reference(k)
+            if sensed(k):
                 node._step(k, enc.read(plant.theta_m), gauge.read(plant.gauge_torque)[0], 0.0)
             held = node.core.hold()
             line.append(0.0 if held != held else held)
@@ -44,6 +50,13 @@ def first_tau_lock(monkeypatch: pytest.MonkeyPatch, max_fill_ticks: int) -> tupl
     finally:
         node.fits.close()
         bus.shutdown()
+    return node
+
+
+def first_tau_lock(monkeypatch: pytest.MonkeyPatch, max_fill_ticks: int) -> tuple[float, int]:
+    monkeypatch.setattr(node_module, "MAX_FILL_TICKS", max_fill_ticks)
+    node = run_node("gaps", 3.0, lambda k: (lambda: 0.5) if k * TS >= 0.2 else (lambda: 0.0),
+                    sensed=lambda k: k % GAP_EVERY >= GAP_TICKS or k < GAP_EVERY)
     lock = next(e for e in node.core.lock_events if e["kind"] == "tau")
     return lock["value"], node.filled
 
@@ -83,28 +96,13 @@ def test_the_first_reference_taking_over_the_hold_is_not_an_operator_move() -> N
     arm settles from a set point before (2 mrad); neither that nor the reference's arrival is
     an operator move (it would start an identification, and the real move 2.3 s later would
     not be a new maneuver)."""
-    cfg = load_cfg(estimator__fit_runner="inline")
-    plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS)
-    plant.reset()
-    enc, gauge = Encoder.from_config(cfg), GaugeAmplifier.from_config(cfg)
-    bus = can.Bus(interface="virtual", channel="take-over", receive_own_messages=False)
-    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=lambda: None)
-    line: deque[float] = deque([0.002] * (1 + round(TAU_LINK_S / TS)))  # the arm settles 2 mrad
-    move_tick = round(3.3 / TS)
-    try:
-        for k in range(round(6.0 / TS)):
-            if k == round(1.0 / TS):  # after one round trip: θm jitters under the held loop
-                node.reference = lambda: 0.0
-            if k == move_tick:
-                node.reference = lambda: 0.5
-            node._step(k, enc.read(plant.theta_m), gauge.read(plant.gauge_torque)[0], 0.0)
-            held = node.core.hold()
-            line.append(0.0 if held != held else held)
-            plant.step(line.popleft())
-            gauge.advance(TS)
-    finally:
-        node.fits.close()
-        bus.shutdown()
+    move_tick, takeover_tick = round(3.3 / TS), round(1.0 / TS)  # after one round trip
+
+    def reference(k: int) -> Callable[[], Any]:
+        r = None if k < takeover_tick else 0.0 if k < move_tick else 0.5
+        return lambda: r
+
+    node = run_node("take-over", 6.0, reference, set_point0=0.002)  # the arm settles 2 mrad
     starts = [e["tick"] for e in node.core.restart_events]
     assert starts and all(t >= move_tick for t in starts), starts
     locked = {e["kind"] for e in node.core.lock_events if e["tick"] > move_tick}

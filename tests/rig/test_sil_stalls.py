@@ -45,9 +45,12 @@ def test_stalls_shorter_than_the_playout_lead_change_nothing() -> None:
 
 
 def test_moves_stay_damped_under_host_stalls_without_a_playout_lead() -> None:
-    """Stalls make prediction-error spikes; the 0.3 s error window does not take them for a
-    plant change (with 0.1 s it did: Kd went to 0 and the next move overshot by ~56 %)."""
-    unbuffered = {"sil.stall_rate_hz": 20.0, "link.playout_lead_s": 0.0}
+    """Stalls make prediction-error spikes; at the 0.01 rad threshold the 0.3 s error window
+    does not take them for a plant change (with 0.1 s it did: Kd went to 0 and the next move
+    overshot by ~56 %). The default threshold is lower (0.006) since the playout lead absorbs
+    such stalls: without that lead, it needs the higher one."""
+    unbuffered = {"sil.stall_rate_hz": 20.0, "link.playout_lead_s": 0.0,
+                  "supervisor.error_threshold_rad": 0.01}
     _, metrics = nominal(unbuffered)
     assert metrics["summary"]["moves.overshoot_pct_max"] <= 5.0
     assert metrics["summary"]["moves.settling_excess_s_max"] <= 1.2
