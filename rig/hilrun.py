@@ -127,8 +127,7 @@ def _report(folder: Path, cfg: dict[str, Any], body: dict[str, Any],
               report.plot_estimates(folder / "estimates.png", trace),
               report.plot_sentinels(folder / "sentinels.png", trace, deltas)]
     adaptation = report.plot_adaptation(folder / "adaptation.png", trace, None, "",
-                                        [e for e in body["events"]
-                                         if e["kind"] in ("payload", "delay")])
+                                        report.adaptation_windows(body["events"], body["moves"]))
     images += [adaptation] if adaptation else []
     report.write_html(folder / "report.html", body, images)
 

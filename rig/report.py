@@ -70,6 +70,15 @@ def plot_sentinels(path: Path, trace: Trace, deltas: tuple[float, float]) -> Pat
     return _save(fig, path)
 
 
+def adaptation_windows(events: list[dict[str, Any]], moves: list[dict[str, Any]]
+                       ) -> list[dict[str, Any]]:
+    """What the adaptation figure centres on: each payload change and delay jump; in a scenario
+    without them (paper-nominal), each move, where the estimators identify and retune."""
+    changes = [e for e in events if e["kind"] in ("payload", "delay")]
+    return changes or [{"at_s": m["start_s"], "kind": "move", "value": m["target_rad"]}
+                       for m in moves]
+
+
 def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: str,
                     events: list[dict[str, Any]]) -> Path | None:
     if not events:
@@ -85,7 +94,8 @@ def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: 
             top.plot(t[window], other["theta_t_rad"][window], color="tab:red", lw=1,
                      label=f"θt {other_label}")
         top.axvline(ev["at_s"], color="0.5", ls=":")
-        top.set(title=f"{ev['kind']} → {ev['value']:g} at {ev['at_s']:.1f} s",
+        unit = " rad" if ev["kind"] == "move" else ""
+        top.set(title=f"{ev['kind']} → {ev['value']:g}{unit} at {ev['at_s']:.1f} s",
                 ylabel="tip [rad]")
         key, truth = ("omega_hat", "omega_truth") if ev["kind"] == "payload" else (
             "tau_hat", "tau_truth")
@@ -95,7 +105,7 @@ def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: 
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-    fig.suptitle("Adaptation around each event (cf. Figs. 9-10)")
+    fig.suptitle("Adaptation around each event, or each move without events (cf. Figs. 9-10)")
     return _save(fig, path)
 
 

@@ -58,7 +58,8 @@ def run(scenario: Scenario, base_cfg: dict[str, Any], root: Path = runfolder.RUN
               report.plot_estimates(folder / "estimates.png", main.trace),
               report.plot_sentinels(folder / "sentinels.png", main.trace, deltas)]
     adaptation = report.plot_adaptation(folder / "adaptation.png", main.trace, other_trace,
-                                        label, main.events)
+                                        label, report.adaptation_windows(main.events,
+                                                                         body["moves"]))
     images += [adaptation] if adaptation else []
     runfolder.write_metrics(folder / "metrics.json", body)
     report.write_html(folder / "report.html", body, images)
