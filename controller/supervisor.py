@@ -407,10 +407,12 @@ class Supervisor:
 
     def take_over_reference(self, r_rad: float) -> None:
         """The operator's reference replaces a stand-in (a controller holding the arm where it
-        found it until the first reference came): r jumps to ``r_rad`` without that being an
-        operator maneuver (a tiny jump of a few encoder LSB would start identifying on jitter,
-        and its lock timeout would end the identification of the real move after it)."""
-        self._r_anchor = r_rad
+        found it until the first reference came). A jump to ``r_rad`` smaller than
+        ``min_motor_excursion_rad`` is not an operator maneuver (a few encoder LSB would start
+        identifying on jitter, and its lock timeout would end the identification of the real
+        move after it); a larger one (a console whose first reference is a move) is."""
+        if abs(r_rad - self._r_anchor) < self._theta_gate:
+            self._r_anchor = r_rad
 
     def _track_rest(self, u: float, theta_m: float, gauge: float) -> None:
         """EWMA of θm*, Γ̂ and θm with its jitter variance (frozen while identifying)."""

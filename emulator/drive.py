@@ -5,7 +5,8 @@ DRIVE_CMD due at the tick while ENABLED; otherwise it holds the position it had 
 ENABLED.
 - DISABLED -> ENABLED on a command with Enable = 1 (and FaultReset = 0);
 - ENABLED -> DISABLED on a command with Enable = 0;
-- ENABLED -> FAULT(WATCHDOG) when no valid command arrived for ``watchdog_s``;
+- ENABLED -> FAULT(WATCHDOG) when no valid command was taken for ``watchdog_s`` (a command is
+  taken at the tick it is due: SetPointQueue);
 - FAULT -> DISABLED only on a command with FaultReset = 1; commands never re-enable a faulted
   drive by themselves, so a controller that comes back must reset and enable explicitly.
 """
@@ -39,7 +40,7 @@ class Drive:
 
     def command(self, now_s: float, theta_m_ref: float, enable: bool, fault_reset: bool,
                 theta_m_rad: float) -> None:
-        """Apply one valid DRIVE_CMD received at ``now_s``; ``theta_m_rad`` is the motor angle."""
+        """Apply one valid DRIVE_CMD taken at ``now_s``; ``theta_m_rad`` is the motor angle."""
         self.last_command_s = now_s
         if self.state == FAULT:
             if fault_reset:

@@ -230,5 +230,12 @@ class EmulatorNode:
             return
         checked = self.checker.check(frame)
         if checked.accepted and frame.arbitration_id == self._drive_cmd_id:
-            self._commands.push(max(self.clock.tick, 0), int(checked.signals["SyncTick"]),
+            self._commands.push(self._tick_now(), int(checked.signals["SyncTick"]),
                                 checked.signals, frame.timestamp)
+
+    def _tick_now(self) -> int:
+        """The rig tick of this moment: the served one, or later when catching up after a stall
+        (a command read then is not further ahead than it was when it came)."""
+        if self.clock.tick < 0:
+            return 0
+        return max(self.clock.tick, int((time.perf_counter() - self.clock.deadline(0)) / TS_S))

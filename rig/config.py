@@ -16,6 +16,7 @@ from rig.errors import MISSING, ConfigError
 DEFAULT_PATH = Path("hil.toml")
 
 POS, NONNEG, FRACTION = ">0", ">=0", (0.0, 1.0)
+LEAD_MARGIN_S = 0.004  # two ticks: how much further ahead than the playout lead a command lands
 BUSES = ("udp_multicast", "socketcan", "virtual")
 
 # key path -> (type, rule); rule: ">0", ">=0", (lo, hi) inclusive, a tuple of choices, or None.
@@ -215,10 +216,11 @@ def validate(data: dict[str, Any], source: str = "hil.toml") -> None:
 def _check_together(source: str, data: dict[str, Any]) -> None:
     """Rules across keys."""
     lead, most = data["link"]["playout_lead_s"], data["timing"]["set_point_max_lead_s"]
-    if lead >= most:
+    if lead + LEAD_MARGIN_S >= most:
         raise ConfigError(source, "link.playout_lead_s", lead,
-                          f"must be < timing.set_point_max_lead_s ({most:g}): the drive drops "
-                          "commands due further ahead")
+                          f"must be < timing.set_point_max_lead_s - {LEAD_MARGIN_S:g} s "
+                          f"({most - LEAD_MARGIN_S:g}): the drive drops commands due further "
+                          "ahead, and one lands up to two ticks more ahead than the lead")
 
 
 def _flatten(node: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:

@@ -1,15 +1,16 @@
 """The rig end of the operator link (``hil gateway``, DESIGN §1, §4): rig CAN bus <-> Zenoh.
 
 Frames from ``can/down`` are held for the forward delay, then sent on the rig bus (a DRIVE_CMD's
-delay counts from the deadline of the tick it answers, rig.stamps, unless
-``link.release_from = "arrival"``). A DRIVE_CMD leaves ``link.playout_lead_s`` before it is due,
-restamped with the tick it is due at: the drive holds it until that tick (a playout buffer,
-emulator.drive.SetPointQueue), so a release late by less than the lead (this host's scheduling
-stalls) does not change the round trip. Frames heard on the rig bus are held for the return delay,
-then published on ``can/up`` (everything due at one release goes out as one sample). Each
-direction is a ``DelayLine`` (order kept, optional jitter and loss, cut-offs). The release loop
-sleeps until the next due time minus ``gateway.spin_s`` and busy-waits the rest; the release
-error (release time - due time [s]) of the last 2^20 frames of each direction is kept.
+delay counts from the deadline of the tick it answers, rig.stamps, unless ``link.release_from =
+"arrival"``). Once the rig clock is known, every forward frame leaves ``link.playout_lead_s``
+before it is due and a DRIVE_CMD is restamped with the tick it is due at: the drive holds it until
+that tick (a playout buffer, emulator.drive.SetPointQueue), so a release late by less than the lead
+(this host's scheduling stalls) does not change the round trip. Frames heard on the rig bus are
+held for the return delay, then published on ``can/up`` (everything due at one release goes out as
+one sample). Each direction is a ``DelayLine`` (order kept, optional jitter and loss, cut-offs).
+The release loop sleeps until the next release time minus ``gateway.spin_s`` and busy-waits the
+rest; the release error (when a frame went out - when it was to go out, its due time - its lead
+[s]) of the last 2^20 frames of each direction is kept.
 
 Faults on ``fault/<kind>`` that belong to the gateway (``delay`` and ``return-delay`` [s],
 ``link-cut`` [s, both directions], ``jitter`` [s], ``loss`` [probability], ``corrupt`` of frames

@@ -1,12 +1,13 @@
 """Software-in-the-loop run (``hil sim``, DESIGN §1): the emulator's plant and sensors, the link's
 delay line and the controller core in one process, deterministic for a seed.
 
-Timing mirrors the bus: the sensors of tick k reach the controller after the return delay, its
-set point of tick k leaves at once and is due at the drive after the forward delay plus one tick
-of transport (on the bus the drive applies a DRIVE_CMD at the tick after it lands). The true round
-trip the controller sees is therefore (d_forward + d_return + 1)·Ts. As on the bus, the link
+Timing mirrors the bus: the sensors of tick k reach the controller after the return delay, its set
+point of tick k leaves at once and is due at the drive after the forward delay plus one tick (on
+the bus the gateway stamps a DRIVE_CMD due at the first tick after its delay has run out). The true
+round trip the controller sees is therefore (d_forward + d_return + 1)·Ts. As on the bus, the link
 releases each set point ``link.playout_lead_s`` before it is due and the drive holds it until then
-(emulator.drive.SetPointQueue), so a host stall (``[sil]``) shorter than that lead changes nothing.
+(emulator.drive.SetPointQueue), so a host stall (``[sil]``) shorter than that lead changes
+nothing.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """Reading recorded traces for ``hil identify``: a CSV (t, theta_ref, theta_m, gauge) or a CAN log.
 
 A CAN log (any python-can format: candump .log, .asc, .blf, ...) is decoded with the DBC: one
-sample per ENCODER frame, the GAUGE frame of the same tick, and theta_ref the newest DRIVE_CMD set
-point heard before it. Frames that fail the E2E/range checks are skipped. Units: s, rad, rad, N·m.
-"""
+sample per ENCODER frame, the GAUGE frame of the same tick, and theta_ref the set point the drive
+applied at that tick: the newest DRIVE_CMD heard before it that was due (its SyncTick; through the
+link gateway, commands are on the bus link.playout_lead_s before they are due). Frames that fail
+the E2E/range checks are skipped. Units: s, rad, rad, N·m."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from protocol.frames import FrameChecker
+from emulator.drive import SetPointQueue
+from protocol.frames import TICK_STAMP_MODULO, FrameChecker
 
 CSV_COLUMNS = ("t", "theta_ref", "theta_m", "gauge")
 Trace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -59,16 +61,21 @@ def _load_can_log(path: Path) -> Trace:
         frames = list(can.LogReader(str(path)))
     except (ValueError, OSError) as err:
         raise TraceError(f"{path}: not a readable CAN log ({err})") from None
+    set_points: SetPointQueue[float] = SetPointQueue(TICK_STAMP_MODULO // 4)
+    tick = 0  # the newest ENCODER tick, unwrapped
     for frame in frames:
         checked = checker.check(frame)
         if not checked.accepted:
             continue
         sig = checked.signals
-        if checked.name == "DRIVE_CMD":
-            theta_ref = sig["ThetaMRef"]
+        if checked.name == "DRIVE_CMD":  # applied at its due tick (SyncTick), as the drive does
+            set_points.push(tick, int(sig["SyncTick"]), sig["ThetaMRef"])
         elif checked.name == "GAUGE":
             gauge_by_tick[int(sig["Tick"])] = sig["GaugeTorque"]
         elif checked.name == "ENCODER":
+            tick += (int(sig["Tick"]) - tick) % TICK_STAMP_MODULO
+            taken = set_points.take(tick)
+            theta_ref = theta_ref if taken is None else taken
             encoder.append((frame.timestamp, int(sig["Tick"]), sig["ThetaM"], theta_ref))
     rows = [(t, ref, th, gauge_by_tick[tick]) for t, tick, th, ref in encoder
             if tick in gauge_by_tick]

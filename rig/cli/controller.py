@@ -26,7 +26,8 @@ from protocol.operator import decode_ref, encode_telemetry
 from protocol.security import LinkSecurity
 from rig import config
 
-FIT_WORKER_START_S = 30.0  # the controller waits this long for its fit worker before going alive
+FIT_WORKER_START_S = 15.0  # the controller waits this long for its fit worker before going alive
+# (hil run waits 30 s for it in all, process start and Zenoh session included)
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:

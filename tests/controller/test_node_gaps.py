@@ -107,3 +107,17 @@ def test_the_first_reference_taking_over_the_hold_is_not_an_operator_move() -> N
     assert starts and all(t >= move_tick for t in starts), starts
     locked = {e["kind"] for e in node.core.lock_events if e["tick"] > move_tick}
     assert locked == {"omega", "tau"}
+
+
+def test_a_first_reference_that_is_a_move_is_identified() -> None:
+    """A console whose first reference is already a move (the interactive one publishes only
+    on a key press): the take-over is that move, and it is identified."""
+    move_tick = round(1.0 / TS)
+
+    def reference(k: int) -> Callable[[], Any]:
+        r = None if k < move_tick else 0.5
+        return lambda: r
+
+    node = run_node("first-move", 3.5, reference)
+    assert [e["tick"] for e in node.core.restart_events] == [move_tick]
+    assert {e["kind"] for e in node.core.lock_events} == {"omega", "tau"}

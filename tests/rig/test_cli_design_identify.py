@@ -75,7 +75,10 @@ def test_identify_bad_file_gives_one_line(tmp_path):
 
 
 @pytest.mark.skipif(not TRUTHS, reason="shared/data not present")
-def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path):
+@pytest.mark.parametrize("lead_ticks", [0, 150])
+def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path, lead_ticks):
+    """lead_ticks = 150: a bus log of the link's playout, each DRIVE_CMD on the bus 0.3 s before
+    the tick it is due at (its SyncTick), is read as the drive applied it."""
     import can
 
     from protocol.frames import FrameEncoder
@@ -86,8 +89,13 @@ def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path):
     enc = FrameEncoder()
     with can.Logger(str(log)) as writer:
         for k in range(len(t)):
-            for frame in (enc.encode("DRIVE_CMD", ThetaMRef=ref[k], Enable=1, SyncTick=k),
-                          enc.encode("ENCODER", ThetaM=theta[k], Tick=k),
+            ahead = k + lead_ticks
+            cmd = [enc.encode("DRIVE_CMD", ThetaMRef=ref[ahead], Enable=1, SyncTick=ahead)] \
+                if ahead < len(t) else []
+            if k == 0:
+                cmd = [enc.encode("DRIVE_CMD", ThetaMRef=ref[j], Enable=1, SyncTick=j)
+                       for j in range(lead_ticks)] + cmd
+            for frame in (*cmd, enc.encode("ENCODER", ThetaM=theta[k], Tick=k),
                           enc.encode("GAUGE", GaugeTorque=gauge[k], Tick=k)):
                 frame.timestamp = 1000.0 + t[k]
                 writer.on_message_received(frame)

@@ -47,3 +47,9 @@ def test_cli_prints_one_line_and_exits_2():
     assert proc.returncode == 2
     assert proc.stderr.strip() == "error: hil.toml: plant.payload_kg = -1: must be > 0"
     assert "Traceback" not in proc.stderr
+
+
+def test_the_playout_lead_must_leave_two_ticks_below_the_drives_limit():
+    config.load(overrides=["link.playout_lead_s=0.99", "timing.set_point_max_lead_s=1.0"])
+    with pytest.raises(ConfigError, match="link.playout_lead_s"):
+        config.load(overrides=["link.playout_lead_s=0.998", "timing.set_point_max_lead_s=1.0"])
