@@ -6,9 +6,9 @@ the sensors go stale (none for ``timing.sensor_stale_s``) it keeps sending its h
 Ts, stamped with the ticks after the last it answered, and reports it; the answers to late
 sensors then supersede those holds at the drive (emulator.drive.SetPointQueue). Ticks whose
 sensors never came are filled with interpolated sensors (gaps up to MAX_FILL_TICKS) or coasted
-(longer), so the estimators keep the plant's time axis. The Enable /
-FaultReset bits come from the drive state in DRIVE_STATUS (controller.commander). Delay fits run
-beside the tick loop (controller.fitting).
+(longer), so the estimators keep the plant's time axis. The Enable / FaultReset bits come from
+the drive state in DRIVE_STATUS (controller.commander). Delay fits run beside the tick loop
+(controller.fitting).
 """
 
 from __future__ import annotations

@@ -103,6 +103,14 @@ class RigClock:
         assert self.t0 is not None, "start() the clock first"
         return self.t0 + tick * self.period_s
 
+    def tick_now(self) -> int:
+        """The tick whose period holds this moment, the served one at the least (later while it
+        catches up after a stall); 0 before the first."""
+        if self.tick < 0:
+            return 0
+        assert self.t0 is not None, "start() the clock first"
+        return max(self.tick, int((self._now() - self.t0) / self.period_s))
+
     def wait(self, idle: Callable[[float], None] | None = None) -> int:
         """Block until the next tick's deadline (calling ``idle(timeout_s)`` meanwhile).
 

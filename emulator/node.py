@@ -4,8 +4,8 @@ Every 2 ms tick, on an absolute deadline: SYNC, ENCODER and GAUGE of the state a
 first (pre-encoded at the end of the previous tick), then the newest valid DRIVE_CMD due at the
 tick (its SyncTick, emulator.drive.SetPointQueue) is handed to the drive state machine, the plant
 advances one tick, DRIVE_STATUS (10 ms) and HEARTBEAT (100 ms) go out at their periods and the
-ground truth row is recorded. Between ticks the node receives and
-checks frames (E2E, length, range, id); rejected frames are dropped and counted.
+ground truth row is recorded. Between ticks the node receives and checks frames (E2E, length,
+range, id); rejected frames are dropped and counted.
 """
 
 from __future__ import annotations
@@ -230,12 +230,7 @@ class EmulatorNode:
             return
         checked = self.checker.check(frame)
         if checked.accepted and frame.arbitration_id == self._drive_cmd_id:
-            self._commands.push(self._tick_now(), int(checked.signals["SyncTick"]),
+            # relative to the tick of now: after a stall, a command is not further ahead than
+            # it was when it came
+            self._commands.push(self.clock.tick_now(), int(checked.signals["SyncTick"]),
                                 checked.signals, frame.timestamp)
-
-    def _tick_now(self) -> int:
-        """The rig tick of this moment: the served one, or later when catching up after a stall
-        (a command read then is not further ahead than it was when it came)."""
-        if self.clock.tick < 0:
-            return 0
-        return max(self.clock.tick, int((time.perf_counter() - self.clock.deadline(0)) / TS_S))

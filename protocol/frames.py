@@ -224,30 +224,28 @@ def tick_stamp(frame: can.Message) -> int | None:
     return int(Layout.of(msg.frame_id).decode(bytes(frame.data))[sig]) % TICK_STAMP_MODULO
 
 
-def restampable(frame: can.Message) -> bool:
-    """True for a DRIVE_CMD that :func:`restamp` can restamp: right length, good CRC, values in
-    their DBC ranges (a forwarder never turns a bad frame into a good one)."""
+def restamp(frame: can.Message, stamp: int) -> int | None:
+    """Set the tick (low 16 bits) a DRIVE_CMD carries to ``stamp`` and protect it again, alive
+    counter kept; returns the tick it carried before. None, the frame untouched, for any other
+    frame and for one of the wrong length, with a bad CRC or a value out of its DBC range (a
+    forwarder never turns a bad frame into a good one)."""
     entry = _stamp_ids().get(frame.arbitration_id)
     if entry is None or entry[0].name != "DRIVE_CMD" or frame.dlc != entry[0].length:
-        return False
-    msg, data = entry[0], bytes(frame.data)
-    return e2e.crc_ok(data, msg.frame_id) and _in_range(msg, Layout.of(msg.frame_id).decode(data))
-
-
-def restamp(frame: can.Message, stamp: int) -> bool:
-    """Set the tick (low 16 bits) a DRIVE_CMD carries to ``stamp`` and protect it again, alive
-    counter kept; False, the frame untouched, unless it is :func:`restampable`."""
-    if not restampable(frame):
-        return False
-    msg, sig = _stamp_ids()[frame.arbitration_id]
+        return None
+    msg, sig = entry
     data = bytes(frame.data)
+    if not e2e.crc_ok(data, msg.frame_id):
+        return None
     layout = Layout.of(msg.frame_id)
     values = layout.decode(data)
+    if not _in_range(msg, values):
+        return None
+    before = int(values[sig]) % TICK_STAMP_MODULO
     values[sig] = stamp % TICK_STAMP_MODULO
     try:
         packed = layout.encode(values)
     except ValueError:  # a value on its range's edge that does not encode back: leave it
-        return False
+        return None
     e2e.protect(packed, msg.frame_id, e2e.counter_of(data))
     frame.data = packed
-    return True
+    return before

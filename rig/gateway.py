@@ -228,8 +228,7 @@ class Gateway:
         self.log, self.on_second = log, on_second
         self.keys = LinkKeys(cfg["rig"]["name"])
         self.forward: DelayLine[can.Message] = DelayLine(
-            link["forward_delay_s"], link["jitter_s"], link["loss"], link["seed"],
-)
+            link["forward_delay_s"], link["jitter_s"], link["loss"], link["seed"])
         self.lead_s = link["playout_lead_s"]
         self.back: DelayLine[can.Message] = DelayLine(
             link["return_delay_s"], link["jitter_s"], link["loss"], link["seed"] + 1)
@@ -450,8 +449,9 @@ class Gateway:
     def _restamp(self, frame: can.Message, due: float) -> None:
         """Stamp a DRIVE_CMD with the tick it is due at (the first whose deadline is at or after
         ``due`` [s]): the drive holds it until then, though it leaves ``lead_s`` earlier."""
-        answered, due_tick = tick_stamp(frame), self.rig_clock.tick_at(due)
-        if answered is not None and due_tick is not None and restamp(frame, due_tick):
+        due_tick = self.rig_clock.tick_at(due)
+        answered = None if due_tick is None else restamp(frame, due_tick)
+        if answered is not None:
             self.round_trip_s.append(((due_tick - answered) % TICK_STAMP_MODULO) * TS_S)
             self.counts["restamped"] += 1
 

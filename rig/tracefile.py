@@ -4,7 +4,8 @@ A CAN log (any python-can format: candump .log, .asc, .blf, ...) is decoded with
 sample per ENCODER frame, the GAUGE frame of the same tick, and theta_ref the set point the drive
 applied at that tick: the newest DRIVE_CMD heard before it that was due (its SyncTick; through the
 link gateway, commands are on the bus link.playout_lead_s before they are due). Frames that fail
-the E2E/range checks are skipped. Units: s, rad, rad, N·m."""
+the E2E/range checks are skipped. Units: s, rad, rad, N·m.
+"""
 
 from __future__ import annotations
 

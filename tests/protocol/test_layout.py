@@ -47,7 +47,7 @@ def test_a_restamped_drive_cmd_checks_keeps_its_counter_and_carries_the_new_tick
     for i in range(20):
         frame = enc.encode("DRIVE_CMD", ThetaMRef=0.1 * i - 1, Enable=1, SyncTick=i)
         counter = frame.data[1] & 0x0F
-        assert restamp(frame, 65_530 + 3 * i)
+        assert restamp(frame, 65_530 + 3 * i) == i, "returns the tick it carried"
         checked = checker.check(frame)
         assert checked.verdict == "ok", "CRC valid again, counter sequence unbroken"
         assert checked.signals["SyncTick"] == (65_530 + 3 * i) % 65_536
@@ -62,7 +62,7 @@ def test_restamp_leaves_bad_and_other_frames_as_they_are() -> None:
     bad = enc.encode("DRIVE_CMD", ThetaMRef=0.5, SyncTick=7)
     bad.data[0] ^= 0xFF
     before = bytes(bad.data)
-    assert not restamp(bad, 100) and bytes(bad.data) == before, "a forwarder never repairs"
+    assert restamp(bad, 100) is None and bytes(bad.data) == before, "a forwarder never repairs"
     sync = enc.encode("SYNC", Tick=7)
     before = bytes(sync.data)
-    assert not restamp(sync, 100) and bytes(sync.data) == before
+    assert restamp(sync, 100) is None and bytes(sync.data) == before
