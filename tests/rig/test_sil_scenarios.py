@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,18 @@ from tests.conftest import REPO
 
 SIL_SCENARIOS = ("paper-nominal", "payload-change", "delay-jump", "gauge-drift",
                  "paper-tuning", "link-loss")
+GOLDEN = Path(__file__).with_name("golden")
 pytestmark = pytest.mark.timeout(300)
+
+
+def stable(metrics):
+    """metrics.json without what depends on the host: timing figures and real-time factors."""
+    if isinstance(metrics, dict):
+        return {k: stable(v) for k, v in metrics.items()
+                if k != "timing" and "realtime_factor" not in k}
+    if isinstance(metrics, list):
+        return [stable(v) for v in metrics]
+    return metrics
 
 
 @pytest.mark.parametrize("name", SIL_SCENARIOS)
@@ -30,6 +42,10 @@ def test_hil_sim_meets_the_scenario_expectations(name, tmp_path):
         assert (folder / artefact).stat().st_size > 0
     if scenario.load(name).compare:
         assert metrics["comparison"]["summary"], "the [compare] run is reported beside it"
+    # SIL is deterministic: the metrics equal the stored ones (regenerate them with
+    # `python -m tests.rig.golden` after a change that is meant to change behaviour)
+    golden = json.loads((GOLDEN / f"{name}.json").read_text())
+    assert stable(metrics) == golden
 
 
 def tip_errors_10s_after_moves(overrides: dict) -> np.ndarray:
