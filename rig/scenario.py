@@ -189,7 +189,7 @@ def _event(src: str, i: int, e: dict[str, Any], duration: float) -> Event:
 
 
 def _expect(src: str, i: int, e: dict[str, Any]) -> Expectation:
-    from rig.metrics import METRICS
+    from rig.runs.metrics import METRICS
 
     key = f"expect[{i}]"
     metric, op = e.get("metric"), e.get("op")

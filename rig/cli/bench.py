@@ -16,6 +16,6 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rig.bench_clock import run_clock_bench
+    from rig.bench.clock import run_clock_bench
 
     return run_clock_bench(args)

@@ -11,7 +11,7 @@ from typing import Any
 from protocol.link import LinkKeys, session_config, split_endpoints
 from protocol.security import LinkSecurity
 from rig import config, scenario
-from rig.console import Console, play, write_log
+from rig.console.engine import Console, play, write_log
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         if scen is not None:
             play(console, scen, stop=lambda: stopping[0])
         else:
-            from rig.console_tui import run_tui
+            from rig.console.tui import run_tui
 
             run_tui(console, cfg, stop=lambda: stopping[0], capture=args.capture)
     finally:

@@ -14,7 +14,7 @@ from typing import Any
 from protocol.link import FAULT_KINDS, LinkKeys, session_config, split_endpoints
 from protocol.security import LinkSecurity
 from rig import config
-from rig.faults import FaultTimeout, FaultValueError, describe, parse_fault, send_fault
+from rig.console.faults import FaultTimeout, FaultValueError, describe, parse_fault, send_fault
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:

@@ -15,8 +15,8 @@ from protocol.bus import open_bus
 from protocol.link import session_config, split_endpoints
 from protocol.security import LinkSecurity
 from rig import config
-from rig.gateway import Gateway, timing_stats_us
-from rig.security_log import RefusalLog
+from rig.link.gateway import Gateway, timing_stats_us
+from rig.security.refusals import RefusalLog
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:

@@ -9,7 +9,7 @@ from typing import Any
 
 from controller.identify import IdentifySettings, identify
 from rig import config
-from rig.tracefile import TraceError, load_trace
+from rig.records.samples import TraceError, load_trace
 
 UNITS = {"omega": "rad/s", "k": "N·m/rad", "tau": "s", "mu": "s"}
 

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rig.keys import (
+from rig.security.keys import (
     DEFAULT_HOSTS,
     DEFAULT_NAMES,
     KeysError,

@@ -24,7 +24,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.progress import Progress
 
-    from rig import hilrun
+    from rig.runs import hil as hilrun
 
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.scenario)

@@ -32,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"\r{scen.name} {stage}: {fraction * 100:5.1f} %", end="", file=sys.stderr,
               flush=True)
 
-    from rig import simrun
+    from rig.runs import evaluate as simrun
 
     try:
         body, folder = simrun.run(scen, cfg, Path(args.runs), progress, not args.no_compare)

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from rig import config, scenario, simrun
+from rig import config, scenario
+from rig.runs import evaluate as simrun
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))

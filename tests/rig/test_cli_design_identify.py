@@ -82,7 +82,7 @@ def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path, lead_ticks):
     import can
 
     from protocol.frames import FrameEncoder
-    from rig.tracefile import load_trace
+    from rig.records.samples import load_trace
 
     t, ref, theta, gauge = load_trace(DATA / "nominal-noisefree.csv")
     log = tmp_path / "bus.log"

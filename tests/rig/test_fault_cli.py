@@ -9,7 +9,7 @@ import pytest
 import zenoh
 
 from protocol.link import session_config
-from rig.faults import FaultValueError, parse_fault
+from rig.console.faults import FaultValueError, parse_fault
 from tests.conftest import REPO
 
 

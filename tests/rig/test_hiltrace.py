@@ -1,11 +1,11 @@
-"""Events of a controller process that was killed before writing its summary (rig.hiltrace)."""
+"""Events of a controller process that was killed before writing its summary (rig.runs.merge)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rig.hiltrace import events_from_trace
+from rig.runs.merge import events_from_trace
 
 
 def trace_rows() -> dict[str, np.ndarray]:

@@ -1,6 +1,6 @@
 """What the report's adaptation figure centres on (rig.report.adaptation_windows)."""
 
-from rig.report import adaptation_windows
+from rig.runs.report import adaptation_windows
 
 MOVES = [{"start_s": 1.0, "target_rad": 0.5}, {"start_s": 12.0, "target_rad": 0.0}]
 

@@ -22,7 +22,7 @@ from protocol.frames import message
 from protocol.link import FaultCommand, LinkKeys, session_config
 from protocol.security import LinkSecurity
 from rig import config
-from rig.faults import FaultTimeout, send_fault, wait_alive
+from rig.console.faults import FaultTimeout, send_fault, wait_alive
 from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]

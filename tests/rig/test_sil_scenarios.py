@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rig import config, scenario
-from rig.sim import simulate
+from rig.runs.sil import simulate
 from tests.conftest import REPO
 
 SIL_SCENARIOS = ("paper-nominal", "payload-change", "delay-jump", "gauge-drift",

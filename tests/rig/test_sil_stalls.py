@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from rig import config, scenario
-from rig.sim import HostStalls, simulate
-from rig.simrun import evaluate
+from rig.runs.evaluate import evaluate
+from rig.runs.sil import HostStalls, simulate
 from tests.conftest import REPO
 
 pytestmark = pytest.mark.timeout(300)

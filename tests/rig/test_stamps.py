@@ -1,5 +1,5 @@
-"""The gateway's view of the rig clock (rig.stamps), its echo filter and timing samples, on plain
-numbers."""
+"""The gateway's view of the rig clock (rig.link.rigclock), its echo filter and timing samples,
+on plain numbers."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import can
 import pytest
 
 from protocol.frames import FrameEncoder
-from rig.gateway import EchoTracker
-from rig.stamps import PHASE_WINDOW_S, TickClock
+from rig.link.gateway import EchoTracker
+from rig.link.rigclock import PHASE_WINDOW_S, TickClock
 
 TS = 0.002
 
@@ -77,7 +77,7 @@ def test_echoes_are_consumed_once_even_when_identical_frames_repeat() -> None:
 def test_set_point_lateness_is_read_from_the_due_stamps_across_the_16_bit_wrap() -> None:
     import numpy as np
 
-    from rig.hiltrace import _set_point_lateness
+    from rig.runs.merge import _set_point_lateness
 
     ticks = np.array([65540, 65541, 65542, 65543])
     stamps = np.array([-1, 65541 & 0xFFFF, 65541 & 0xFFFF, (65543 - 3) & 0xFFFF])
@@ -87,7 +87,7 @@ def test_set_point_lateness_is_read_from_the_due_stamps_across_the_16_bit_wrap()
 
 
 def test_the_rig_clock_gives_the_tick_a_frame_landing_at_a_time_is_taken_at() -> None:
-    from rig.stamps import TickClock
+    from rig.link.rigclock import TickClock
 
     clock = TickClock(TS, max_age_s=1.0)
     assert clock.tick_at(10.0) is None, "no SYNC heard yet"
@@ -100,7 +100,7 @@ def test_the_rig_clock_gives_the_tick_a_frame_landing_at_a_time_is_taken_at() ->
 
 
 def test_timing_samples_stay_bounded_and_live_lines_see_only_new_ones() -> None:
-    from rig.gateway import RecentSamples, timing_stats_us
+    from rig.link.gateway import RecentSamples, timing_stats_us
 
     samples = RecentSamples(cap=1000)
     for i in range(10_000):
@@ -114,7 +114,7 @@ def test_timing_samples_stay_bounded_and_live_lines_see_only_new_ones() -> None:
 
 def gateway_at_rest():
     from rig import config
-    from rig.gateway import Gateway
+    from rig.link.gateway import Gateway
     from tests.conftest import REPO
 
     cfg = config.load(REPO / "hil.toml")
@@ -131,7 +131,7 @@ def releases(line) -> list[tuple[float, int]]:
 
 
 def test_a_heartbeat_between_late_commands_does_not_hold_them_back() -> None:
-    from rig.gateway import RELEASE_AFTER_DEADLINE_S
+    from rig.link.gateway import RELEASE_AFTER_DEADLINE_S
 
     gw, bus, delay = gateway_at_rest()
     try:
@@ -155,7 +155,7 @@ def test_a_heartbeat_between_late_commands_does_not_hold_them_back() -> None:
 
 
 def test_one_ticks_frames_go_up_as_one_group() -> None:
-    from rig.gateway import UP_GATHER_S
+    from rig.link.gateway import UP_GATHER_S
 
     gw, bus, _ = gateway_at_rest()
     try:
@@ -171,7 +171,7 @@ def test_one_ticks_frames_go_up_as_one_group() -> None:
 
 
 def test_a_cut_drops_what_arrives_during_it_whatever_its_stamp() -> None:
-    from rig.delayline import DelayLine
+    from rig.link.delayline import DelayLine
 
     line: DelayLine[str] = DelayLine(0.46)
     line.cut(1.0, 0.3)
@@ -180,7 +180,7 @@ def test_a_cut_drops_what_arrives_during_it_whatever_its_stamp() -> None:
 
 
 def test_items_leave_the_line_their_lead_before_they_are_due_in_order() -> None:
-    from rig.delayline import DelayLine
+    from rig.link.delayline import DelayLine
 
     line: DelayLine[str] = DelayLine(0.46)
     assert line.push(1.0, "a", lead=0.3) == pytest.approx(1.46)
@@ -195,7 +195,7 @@ def test_an_item_stamped_before_a_queued_one_is_due_at_its_own_time_but_leaves_a
     """A controller's held output stamped with the tick after its last answer, then the late
     answer to the sensors it waited for: each due one round trip after its own stamp, in the
     order they came (E2E alive counters)."""
-    from rig.delayline import DelayLine
+    from rig.link.delayline import DelayLine
 
     line: DelayLine[str] = DelayLine(0.46)
     line.push(1.05, "hold", start=1.0, lead=0.3)

@@ -25,7 +25,7 @@ import zenoh
 from protocol.frames import FrameChecker, FrameEncoder, database, message
 from protocol.link import FaultCommand, LinkKeys, session_config
 from protocol.timing import TS_S
-from rig.faults import send_fault
+from rig.console.faults import send_fault
 from tests.buspeer import Background
 from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 

@@ -24,7 +24,7 @@ from emulator.drive import FAULT, Drive, SetPointQueue
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
 from protocol.timing import TS_S
-from rig.delayline import DelayLine
+from rig.link.delayline import DelayLine
 from rig.scenario import Event, Scenario
 
 RECORDED = (

@@ -58,7 +58,7 @@ def _start_processes(args: argparse.Namespace, ports: dict[str, int], summary: P
     emulator = [*py, "rig.cli.main", "emulator", *common, "--quiet", "--duration",
                 str(args.duration + 1.0), "--summary", str(summary),
                 "--set", f"bus.port={ports['rig']}"]
-    me = [*py, "rig.bench_clock"]
+    me = [*py, "rig.bench.clock"]
     return [
         subprocess.Popen(emulator),
         subprocess.Popen([*me, "periodic", str(ports["periodic"]), str(args.duration + 1.0)]),

@@ -1,6 +1,6 @@
 """The operator console's engine (DESIGN §1): tip reference out on ``ref``, faults out on
 ``fault/**``, telemetry and liveliness in. The scripted console plays a scenario's reference
-profile and timed events; the interactive one (rig.console_tui) drives the same engine by keys.
+profile and timed events; the interactive one (rig.console.tui) drives the same engine by keys.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 from protocol.link import FaultCommand, LinkKeys
 from protocol.operator import decode_telemetry, encode_ref
-from rig.faults import FaultTimeout, describe, send_fault
+from rig.console.faults import FaultTimeout, describe, send_fault
 from rig.scenario import Scenario
 
 # scenario event kinds -> ``hil fault`` kinds (controller_restart belongs to ``hil run``)

@@ -22,7 +22,7 @@ from rich.live import Live
 from rich.table import Table
 
 from protocol.frames import choice_names
-from rig.console import Console
+from rig.console.engine import Console
 
 DRIVE_STATES = choice_names("DRIVE_STATUS", "State")
 STEP_RAD = 0.1

@@ -21,7 +21,7 @@ from typing import Any
 
 from protocol.link import LinkKeys, session_config, split_endpoints
 from protocol.security import LinkSecurity
-from rig.faults import wait_alive
+from rig.console.faults import wait_alive
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0

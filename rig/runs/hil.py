@@ -11,9 +11,11 @@ import numpy as np
 
 from protocol.frames import bits_on_wire, choice_values
 from protocol.timing import TS_S
-from rig import hiltrace, report, runfolder
-from rig import metrics as M
-from rig.run import Orchestrator, RunState, write_state
+from rig.runs import folder as runfolder
+from rig.runs import merge as hiltrace
+from rig.runs import metrics as M
+from rig.runs import report
+from rig.runs.orchestrator import Orchestrator, RunState, write_state
 from rig.scenario import Scenario
 
 ENABLED = choice_values("DRIVE_STATUS", "State")["ENABLED"]

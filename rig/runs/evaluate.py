@@ -8,10 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from rig import metrics as M
-from rig import report, runfolder
+from rig.runs import folder as runfolder
+from rig.runs import metrics as M
+from rig.runs import report
+from rig.runs.sil import SimResult, simulate
 from rig.scenario import Scenario
-from rig.sim import SimResult, simulate
 
 
 def evaluate(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[str, Any]:

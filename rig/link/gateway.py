@@ -1,7 +1,8 @@
 """The rig end of the operator link (``hil gateway``, DESIGN §1, §4): rig CAN bus <-> Zenoh.
 
 Frames from ``can/down`` are held for the forward delay, then sent on the rig bus (a DRIVE_CMD's
-delay counts from the deadline of the tick it answers, rig.stamps, unless ``link.release_from =
+delay counts from the deadline of the tick it answers, rig.link.rigclock, unless
+``link.release_from =
 "arrival"``). Once the rig clock is known, every forward frame leaves ``link.playout_lead_s``
 before it is due and a DRIVE_CMD is restamped with the tick it is due at: the drive holds it until
 that tick (a playout buffer, emulator.drive.SetPointQueue), so a release late by less than the lead
@@ -58,8 +59,8 @@ from protocol.link import (
     fault_target,
 )
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
-from rig.delayline import DelayLine
-from rig.stamps import TickClock
+from rig.link.delayline import DelayLine
+from rig.link.rigclock import TickClock
 
 RUNNING, STOPPING = 1, 2
 ECHO_WINDOW_S = 1.0
@@ -457,7 +458,7 @@ class Gateway:
 
     def _forward_start(self, frame: can.Message, now: float) -> float:
         """When ``frame``'s forward delay starts (``now`` at the latest; call under the lock).
-        ``release_from = "stamp"`` (rig.stamps): a DRIVE_CMD's at the deadline of the tick it
+        ``release_from = "stamp"`` (rig.link.rigclock): a DRIVE_CMD's at the deadline of the tick it
         answers plus that SYNC's return delay (as drawn, jitter included) plus
         RELEASE_AFTER_DEADLINE_S, when that tick is recent; any other frame (a heartbeat) at the
         last command's, so it does not hold back the commands after it. Else at its arrival."""
