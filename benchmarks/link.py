@@ -43,7 +43,7 @@ CHANNEL = "239.74.163.2"
 PROBE = """
 import signal, sys, time
 sys.path.insert(0, {repo!r})
-from emulator.clock import tune_for_realtime
+from rig.process import tune_for_realtime
 tune_for_realtime(0)
 late = []
 signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))

@@ -1,1 +1,6 @@
+"""The controller (DESIGN §2, MATH.md §3-§9): the algebraic estimators, sentinels, fractional
+derivative, tuning, Smith predictor and adaptive supervisor on plain numbers, tested offline, and
+the controller process (node, drive commanding, delay fits beside the tick loop).
 
+May import protocol; knows nothing of the emulator's internals.
+"""

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.frames import choice_values
+from protocol.frames import DRIVE_STATES
 
-_STATE = choice_values("DRIVE_STATUS", "State")
-DISABLED, ENABLED, FAULT = _STATE["DISABLED"], _STATE["ENABLED"], _STATE["FAULT"]
+DISABLED, ENABLED, FAULT = DRIVE_STATES["DISABLED"], DRIVE_STATES["ENABLED"], DRIVE_STATES["FAULT"]
 
 
 @dataclass

@@ -16,8 +16,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 
@@ -25,22 +24,49 @@ from controller.commander import DriveCommander
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
 from protocol.bus import OwnEchoFilter
-from protocol.frames import TICK_STAMP_MODULO, FrameChecker, FrameEncoder, message
-from protocol.records import CsvRecorder
+from protocol.frames import (
+    NODE_STATES,
+    TICK_STAMP_MODULO,
+    FrameChecker,
+    FrameEncoder,
+    message,
+)
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
 
 OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
-RUNNING = 1
+RUNNING = NODE_STATES["RUNNING"]
 THETA_REF_LIMIT = message("DRIVE_CMD").get_signal_by_name("ThetaMRef").maximum
-TRACE_COLUMNS = (
-    "tick", "t_s", "reference_rad", "theta_m_ref_rad", "theta_m_rad", "gauge_nm",
-    "tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio",
-    "omega_locked", "tau_locked", "identifying", "step_us", "stale", "core_tick",
-)
 SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
 MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
 MAX_FILL_TICKS = 50  # gaps up to this (0.1 s) are filled with interpolated sensors, longer coasted
+
+
+class StepRow(NamedTuple):
+    """One controller step as the process records it (angles [rad], torques [N·m], times [s]):
+    the sensors' tick, the time since start, the operator reference, the set point sent, the
+    sensors, the model in use and the sentinels (ControllerCore.TRACE_FIELDS), how long the
+    step took [µs], whether the sensors were stale, and the core's tick count before the step."""
+
+    tick: int
+    t_s: float
+    reference_rad: float
+    theta_m_ref_sent_rad: float
+    theta_m_rad: float
+    gauge_nm: float
+    tip_estimate_rad: float
+    omega_hat: float
+    k_hat: float
+    tau_hat: float
+    mu_hat: float
+    omega_ratio: float
+    tau_ratio: float
+    omega_locked: int
+    tau_locked: int
+    identifying: int
+    step_us: float
+    stale: int
+    core_tick: int
 
 
 class ControllerNode:
@@ -50,15 +76,17 @@ class ControllerNode:
     def __init__(self, cfg: dict[str, Any], bus: can.BusABC, core: ControllerCore,
                  reference: Callable[[], float | None] = lambda: 0.0,
                  publish: Callable[[dict[str, Any]], None] | None = None,
-                 trace_path: str | Path | None = None) -> None:
+                 record: Callable[[StepRow], None] | None = None) -> None:
+        """``publish`` gets the telemetry every TELEMETRY_EVERY steps, ``record`` every step
+        (e.g. a rig.records.tickcsv writer's ``write``)."""
         self.bus, self.core, self.reference, self.publish = bus, core, reference, publish
+        self.record = record
         self.stale_s = cfg["timing"]["sensor_stale_s"]
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.commander = DriveCommander()
         self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"])
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
-        self.trace = CsvRecorder(trace_path, TRACE_COLUMNS) if trace_path else None
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
         self._r_hold: float | None = None
@@ -75,7 +103,7 @@ class ControllerNode:
         self._stop = True
 
     def run(self, duration_s: float | None = None) -> None:
-        """Serve until stopped or for ``duration_s``; flushes the trace at the end."""
+        """Serve until stopped or for ``duration_s``; the fit worker is stopped at the end."""
         end = math.inf if duration_s is None else time.monotonic() + duration_s
         self.dropped_at_start = self._drop_backlog()
         try:
@@ -89,8 +117,6 @@ class ControllerNode:
                                  or frame.arbitration_id not in SENSOR_FRAME_IDS)
         finally:
             self.fits.close()
-            if self.trace:
-                self.trace.close()
 
     def _drop_backlog(self) -> int:
         """Skip the frames queued before the loop started (while this process was starting):
@@ -152,9 +178,9 @@ class ControllerNode:
         self._last_sensor, self._stale, self._holds_since_step = now, False, 0
         self.steps += 1
         self._send(u, now, tick)
-        if self.trace or (self.publish and self.steps % TELEMETRY_EVERY == 0):
+        if self.record or (self.publish and self.steps % TELEMETRY_EVERY == 0):
             tel = self.core.telemetry()
-            if self.trace:
+            if self.record:
                 self._record(tick, now, r, u, theta_m, gauge, tel, step_us)
             if self.publish and self.steps % TELEMETRY_EVERY == 0:
                 self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
@@ -215,10 +241,10 @@ class ControllerNode:
 
     def _record(self, tick: int, now: float, r: float, u: float, theta_m: float, gauge: float,
                 tel: dict[str, Any], step_us: float) -> None:
-        assert self.trace is not None
-        self.trace.write((tick, round(now - self._t0, 6), r, u, theta_m, gauge,
-                          tel["tip_estimate_rad"], tel["omega_hat"], tel["k_hat"],
-                          tel["tau_hat"], tel["mu_hat"], tel["omega_ratio"], tel["tau_ratio"],
-                          int(tel["omega_locked"]), int(tel["tau_locked"]),
-                          int(tel["identifying"]), round(step_us, 1), int(self._stale),
-                          int(tel["tick"]) - 1))
+        assert self.record is not None
+        self.record(StepRow(tick, round(now - self._t0, 6), r, u, theta_m, gauge,
+                            tel["tip_estimate_rad"], tel["omega_hat"], tel["k_hat"],
+                            tel["tau_hat"], tel["mu_hat"], tel["omega_ratio"], tel["tau_ratio"],
+                            int(tel["omega_locked"]), int(tel["tau_locked"]),
+                            int(tel["identifying"]), round(step_us, 1), int(self._stale),
+                            int(tel["tick"]) - 1))

@@ -22,8 +22,13 @@ import numpy as np
 from scipy.optimize import brentq
 
 from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
+from protocol.errors import InputError
 
 RULES = ("scaled", "paper")
+
+
+class TuningError(InputError, ValueError):
+    """Eq. 32 cannot give gains for these inputs (e.g. ωc ≤ w: Kd ≤ 0)."""
 
 
 def gains(
@@ -31,11 +36,11 @@ def gains(
 ) -> tuple[float, float]:
     """Eq. 32: (α, Kd) for phase margin φm [deg], crossover ωc and link frequency w [rad/s]."""
     if not 0.0 < phase_margin_deg < 180.0:
-        raise ValueError(f"tuning: phase_margin_deg = {phase_margin_deg}: must be in (0, 180)")
+        raise TuningError(f"tuning: phase_margin_deg = {phase_margin_deg}: must be in (0, 180)")
     if not omega_rad_s > 0.0:
-        raise ValueError(f"tuning: omega_rad_s = {omega_rad_s}: must be > 0")
+        raise TuningError(f"tuning: omega_rad_s = {omega_rad_s}: must be > 0")
     if not crossover_rad_s > omega_rad_s:
-        raise ValueError(
+        raise TuningError(
             f"tuning: crossover_rad_s = {crossover_rad_s} must exceed omega_rad_s = {omega_rad_s}"
             " (eq. 32 gives Kd <= 0 otherwise)"
         )
@@ -78,7 +83,8 @@ class TuningRule:
         return self.paper_crossover_rad_s
 
     def gains(self, omega_rad_s: float) -> tuple[float, float, float]:
-        """(α, Kd, ωc) for w [rad/s]; ValueError if ωc ≤ w (paper rule, light payload)."""
+        """(α, Kd, ωc) for w [rad/s]; TuningError (a ValueError) if ωc ≤ w (paper rule, light
+        payload)."""
         wc = self.crossover(omega_rad_s)
         alpha, kd = gains(self.phase_margin_deg, wc, omega_rad_s)
         return alpha, kd, wc
@@ -204,7 +210,7 @@ def least_damped_root(alpha: float, kd: float, omega_rad_s: float) -> tuple[comp
     """(root, ζ) of the least-damped closed-loop root, ζ = −Re s/|s| (negative if unstable)."""
     roots = closed_loop_roots(alpha, kd, omega_rad_s)
     if not roots:
-        raise ValueError(f"tuning: no closed-loop root found for alpha = {alpha}, kd = {kd}")
+        raise TuningError(f"tuning: no closed-loop root found for alpha = {alpha}, kd = {kd}")
     zetas = [-s.real / abs(s) for s in roots]
     i = int(np.argmin(zetas))
     return roots[i], zetas[i]

@@ -3,53 +3,17 @@
 A tick that starts after its deadline is late; it is still served (never skipped), so a stall is
 followed by back-to-back catch-up ticks and every tick counter value goes out once. Waiting sleeps
 (through a caller-supplied idle function, e.g. a bus receive with timeout) until ``spin_s`` before
-the deadline and busy-waits the rest, with the Linux timer slack cut to 1 ns.
+the deadline and busy-waits the rest (the process cuts its timer slack to 1 ns at start).
 """
 
 from __future__ import annotations
 
 import array
-import ctypes
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-PR_SET_TIMERSLACK = 29
-MCL_CURRENT, MCL_FUTURE = 1, 2
-
-
-def tune_for_realtime(priority: int = 0, all_threads: bool = False) -> list[str]:
-    """Lock memory, cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO (for the
-    calling thread, or with ``all_threads`` for every thread of the process, e.g. the Zenoh
-    threads that feed it; threads and processes started later inherit it).
-
-    Locking matters on hosts that page out cold memory (e.g. DAMON pageout): a page fault on the
-    tick path stalls the clock for milliseconds. Returns what worked.
-    """
-    done = []
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
-            done.append("memory locked")
-        if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
-            done.append("timer slack 1 ns")
-    except OSError:
-        pass
-    if priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            done.append(f"SCHED_FIFO {priority}")
-        except (OSError, AttributeError):
-            return done
-        for tid in os.listdir("/proc/self/task") if all_threads else ():
-            try:
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
-            except OSError:
-                pass  # a thread that has ended since
-    return done
 
 
 @dataclass(frozen=True)

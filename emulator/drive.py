@@ -16,13 +16,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from protocol.frames import TICK_STAMP_MODULO, choice_values
+from protocol.frames import DRIVE_STATES, TICK_STAMP_MODULO, choice_values
 
 T = TypeVar("T")
 
-_STATE = choice_values("DRIVE_STATUS", "State")
 _FAULT = choice_values("DRIVE_STATUS", "FaultCode")
-DISABLED, ENABLED, FAULT = _STATE["DISABLED"], _STATE["ENABLED"], _STATE["FAULT"]
+DISABLED, ENABLED, FAULT = DRIVE_STATES["DISABLED"], DRIVE_STATES["ENABLED"], DRIVE_STATES["FAULT"]
 NO_FAULT, WATCHDOG = _FAULT["NONE"], _FAULT["WATCHDOG"]
 
 

@@ -1,141 +1,67 @@
-"""The emulator's Zenoh fault listener (``hil emulator --zenoh``, DESIGN §4).
-
-Plant and sensor faults published on ``hil/<rig>/fault/<kind>`` become ``emulator.node.Fault``
-and go to ``EmulatorNode.inject``; once the node applied one (at a tick), it is acknowledged on
-``fault/ack`` with the rig time [s] and the wall time [s] it took effect. Kinds: payload [kg],
-gauge-offset [N·m], gauge-drift [N·m/s], gauge-noise [N·m std], and corrupt [frame count] of the
-frames the emulated devices send (link faults belong to the gateway).
-
-The Zenoh session, a client of the gateway, is opened by a thread of its own at normal
-scheduling: the rig clock neither waits for the gateway nor shares its real-time priority with
-Zenoh's threads, and acks are published from that thread, off the tick path.
-"""
+"""Plant and sensor faults of the emulated rig (the protocol.faults kinds the emulator owns), on
+plain objects: the same code serves the emulator process and the SIL loop."""
 
 from __future__ import annotations
 
-import os
-import queue
-import threading
-import time
-from collections import deque
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
 
-from emulator.node import EmulatorNode, Fault
-from protocol.link import (
-    PLANT_FAULTS,
-    FaultAck,
-    FaultCommand,
-    LinkKeys,
-    direct_callback,
-    fault_target,
-    session_config,
-)
-from protocol.security import LinkSecurity
+from emulator.plant import FlexibleLinkPlant
+from emulator.sensors import GaugeAmplifier
+from protocol.faults import EMULATOR, SENDER, owner
+from protocol.faults import KINDS as FAULTS
 
-BY = "emulator"
+Applier = Callable[[FlexibleLinkPlant, GaugeAmplifier, float], None]
 
 
-def to_fault(cmd: FaultCommand) -> Fault:
-    """The emulator Fault of ``cmd``; raises ValueError for a value the plant cannot take."""
-    if cmd.kind == "payload" and not cmd.value > 0:
-        raise ValueError("payload must be > 0 kg")
-    if cmd.kind == "gauge-noise" and not cmd.value >= 0:
-        raise ValueError("gauge noise must be >= 0 N·m")
-    if cmd.kind == "corrupt" and not (cmd.value >= 1 and float(cmd.value).is_integer()):
-        raise ValueError("count must be a whole number >= 1")
-    return Fault(cmd.kind.replace("-", "_"), cmd.value, cmd.frame_id)
+def _payload(plant: FlexibleLinkPlant, gauge: GaugeAmplifier, kg: float) -> None:
+    plant.set_payload(kg)
 
 
-class FaultListener:
-    """Feeds faults from Zenoh into ``node`` and acknowledges them."""
+def _offset(plant: FlexibleLinkPlant, gauge: GaugeAmplifier, nm: float) -> None:
+    gauge.offset_nm = nm
 
-    def __init__(self, node: EmulatorNode, rig: str, endpoints: list[str],
-                 log: Callable[[str], None] = print, security: LinkSecurity | None = None) -> None:
-        self.node, self.keys, self.endpoints, self.log = node, LinkKeys(rig), endpoints, log
-        self.security = security
-        self._pending: deque[tuple[Fault, str]] = deque()
-        self._lock = threading.Lock()
-        self._acks: queue.SimpleQueue[FaultAck | None] = queue.SimpleQueue()
-        self._session: Any = None
-        self._closed = False
-        self._chained = node.on_fault
-        node.on_fault = self._applied
-        self._thread = threading.Thread(target=self._serve, name="fault-listener", daemon=True)
 
-    def start(self) -> FaultListener:
-        self._thread.start()
-        return self
+def _drift(plant: FlexibleLinkPlant, gauge: GaugeAmplifier, nm_per_s: float) -> None:
+    gauge.drift_nm_per_s = nm_per_s
 
-    def close(self) -> None:
-        """Stop acknowledging, undeclare and close the session."""
-        self._closed = True
-        self._acks.put(None)
-        self._thread.join(1.0)
 
-    # -- listener thread --------------------------------------------------------------------------
+def _noise(plant: FlexibleLinkPlant, gauge: GaugeAmplifier, std_nm: float) -> None:
+    gauge.noise_std_nm = std_nm
 
-    def _serve(self) -> None:
-        import zenoh
 
-        if hasattr(os, "sched_setscheduler"):
-            try:
-                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-            except OSError:
-                pass
-        try:
-            session = zenoh.open(session_config(self.endpoints, listen=False,
-                                                connect_timeout_s=None, security=self.security))
-        except (zenoh.ZError, ValueError) as err:  # ValueError: a SecurityError
-            self.log(f"emulator: no Zenoh fault listener: {str(err).split(' at /')[0]}")
-            return
-        publisher = session.declare_publisher(self.keys.fault_ack)
-        entities = [publisher, session.declare_subscriber(self.keys.fault(),
-                                               direct_callback(self._on_command)),
-                    session.liveliness().declare_token(self.keys.alive("emulator"))]
-        try:
-            while not self._closed:
-                ack = self._acks.get()
-                if ack is not None:
-                    publisher.put(ack.encode())
-                    self.log(f"emulator: fault {ack.kind} {ack.value:g} "
-                             + (f"rejected: {ack.error}" if ack.error
-                                else f"applied at rig time {ack.rig_t_s:.3f} s"))
-        finally:
-            for entity in reversed(entities):
-                entity.undeclare()
-            session.close()
+APPLIERS: dict[str, Applier] = {"payload": _payload, "gauge-offset": _offset,
+                                "gauge-drift": _drift, "gauge-noise": _noise}
+"""Plant and sensor fault kind -> what it changes: tip mass [kg], gauge offset [N·m], its drift
+[N·m/s], its noise std [N·m]."""
 
-    def _on_command(self, sample: Any) -> None:
-        kind = self.keys.kind_of(str(sample.key_expr))
-        if kind not in PLANT_FAULTS and kind != "corrupt":
-            return
-        try:
-            cmd = FaultCommand.decode(kind, sample.payload.to_bytes())
-            if fault_target(kind, cmd.frame_id) != BY:
-                return
-        except (ValueError, KeyError):
-            return  # malformed or unknown frame id: the gateway answers those
-        try:
-            fault = to_fault(cmd)
-        except ValueError as err:
-            self._acks.put(FaultAck(cmd.request_id, kind, cmd.value, cmd.frame_id, BY,
-                                    time.time(), error=str(err)))
-            return
-        with self._lock:
-            self._pending.append((fault, cmd.request_id))
-        self.node.inject(fault)
 
-    # -- emulator tick thread -------------------------------------------------------------------
+def apply_plant_fault(plant: FlexibleLinkPlant, gauge: GaugeAmplifier, kind: str,
+                      value: float) -> None:
+    """Apply plant or sensor fault ``kind`` (APPLIERS) with ``value`` in its unit, now."""
+    APPLIERS[kind](plant, gauge, value)
 
-    def _applied(self, fault: Fault, rig_t_s: float) -> None:
-        t_effective = time.time()
-        with self._lock:
-            request = self._pending.popleft() if self._pending and \
-                self._pending[0][0] is fault else None
-        if request is not None:
-            kind = fault.kind.replace("_", "-")
-            self._acks.put(FaultAck(request[1], kind, fault.value, fault.frame_id, BY,
-                                    t_effective, rig_t_s=round(rig_t_s, 6)))
-        if self._chained:
-            self._chained(fault, rig_t_s)
+
+@dataclass(frozen=True)
+class Fault:
+    """A plant or sensor fault for the emulator: a kind of protocol.faults it owns, its value in
+    the kind's unit and, for ``corrupt``, the frame id.
+
+    payload [kg], gauge-offset [N·m], gauge-drift [N·m/s], gauge-noise [N·m std],
+    corrupt: the next ``value`` frames of ``frame_id`` go out with a bad CRC.
+    """
+
+    kind: str
+    value: float
+    frame_id: int | None = None
+
+    def problem(self) -> str | None:
+        """Why the emulator cannot apply this fault (None when it can)."""
+        kind = FAULTS.get(self.kind)
+        if kind is None or kind.owner not in (EMULATOR, SENDER):
+            return f"fault kind {self.kind!r}: not the emulator's"
+        if self.kind == "corrupt" and (self.frame_id is None
+                                       or owner("corrupt", self.frame_id) != EMULATOR):
+            return f"corrupt: frame id {self.frame_id} is not sent by the emulated devices"
+        why = kind.problem(self.value)
+        return None if why is None else f"{kind.field} = {self.value:g}: {why}"

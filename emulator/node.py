@@ -14,45 +14,32 @@ import queue
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import can
 
 from emulator.clock import RigClock
 from emulator.drive import Drive, SetPointQueue
+from emulator.faults import Fault, apply_plant_fault
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
-from emulator.truth import TRUTH_COLUMNS
+from emulator.truth import TruthRow
 from protocol.bus import OwnEchoFilter
-from protocol.frames import FrameChecker, FrameEncoder, message
-from protocol.records import CsvRecorder
+from protocol.frames import NODE_STATES, FrameChecker, FrameEncoder, message
 from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, ticks
 
 OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
-RUNNING = 1
-PLANT_FAULTS = ("payload", "gauge_offset", "gauge_drift", "gauge_noise", "corrupt")
-
-
-@dataclass(frozen=True)
-class Fault:
-    """A plant or sensor fault for the emulator: kind in PLANT_FAULTS, value, optional frame id.
-
-    payload [kg], gauge_offset [N·m], gauge_drift [N·m/s], gauge_noise [N·m std],
-    corrupt: the next ``value`` frames of ``frame_id`` go out with a bad CRC.
-    """
-
-    kind: str
-    value: float
-    frame_id: int | None = None
+RUNNING = NODE_STATES["RUNNING"]
 
 
 class EmulatorNode:
     """Runs the rig's emulated devices on ``bus`` until ``stop()`` or ``duration_s``."""
 
-    def __init__(self, cfg: dict[str, Any], bus: can.BusABC, trace_path: str | Path | None = None,
+    def __init__(self, cfg: dict[str, Any], bus: can.BusABC,
+                 record: Callable[[TruthRow], None] | None = None,
                  on_second: Callable[[dict[str, Any]], None] | None = None) -> None:
+        """``record`` gets the ground truth of every tick (e.g. a rig.records.tickcsv writer's
+        ``write``); ``on_second`` a :meth:`snapshot` once a second."""
         self.cfg = cfg
         self.bus = bus
         self.plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
@@ -65,7 +52,7 @@ class EmulatorNode:
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self.clock = RigClock(TS_S, cfg["timing"]["late_threshold_s"], cfg["timing"]["spin_s"])
         self.sent: Counter[str] = Counter()
-        self.truth = CsvRecorder(trace_path, TRUTH_COLUMNS) if trace_path else None
+        self.record = record
         self.on_second = on_second
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
         self._commands: SetPointQueue[dict[str, float]] = SetPointQueue(
@@ -79,9 +66,10 @@ class EmulatorNode:
 
     def inject(self, fault: Fault) -> None:
         """Queue ``fault`` (thread-safe); it takes effect at the next tick, then ``on_fault``
-        is called with the rig time [s] at which it did."""
-        if fault.kind not in PLANT_FAULTS:
-            raise ValueError(f"fault kind {fault.kind!r}: must be one of {', '.join(PLANT_FAULTS)}")
+        is called with the rig time [s] at which it did. ValueError when it cannot apply."""
+        problem = fault.problem()
+        if problem:
+            raise ValueError(problem)
         self._faults.put(fault)
 
     def stop(self) -> None:
@@ -89,31 +77,27 @@ class EmulatorNode:
         self._stop = True
 
     def run(self, duration_s: float | None = None) -> None:
-        """Serve ticks until stopped (or for ``duration_s``); flushes the trace at the end."""
+        """Serve ticks until stopped (or for ``duration_s``)."""
         last_tick = None if duration_s is None else round(duration_s / TS_S) - 1
         status_every, heartbeat_every = ticks(DRIVE_STATUS_PERIOD_S), ticks(HEARTBEAT_PERIOD_S)
         second = ticks(1.0)
         self._prepare_sensor_frames(0)
         self.clock.start()
-        try:
-            while not self._stop:
-                tick = self.clock.wait(self._receive)
-                self._send_prepared()
-                self._receive(0.0)  # catch-up ticks after a stall have no idle time
-                self._step(tick)
-                if tick % status_every == 0:
-                    self._send("DRIVE_STATUS", **self._status_signals(tick))
-                if tick % heartbeat_every == 0:
-                    self._send("HEARTBEAT_EMULATOR", NodeState=RUNNING,
-                               UptimeMs=round(tick * TS_S * 1000))
-                if self.on_second and tick % second == second - 1:
-                    self.on_second(self.snapshot())
-                if tick == last_tick:
-                    break
-                self._prepare_sensor_frames(tick + 1)
-        finally:
-            if self.truth:
-                self.truth.close()
+        while not self._stop:
+            tick = self.clock.wait(self._receive)
+            self._send_prepared()
+            self._receive(0.0)  # catch-up ticks after a stall have no idle time
+            self._step(tick)
+            if tick % status_every == 0:
+                self._send("DRIVE_STATUS", **self._status_signals(tick))
+            if tick % heartbeat_every == 0:
+                self._send("HEARTBEAT_EMULATOR", NodeState=RUNNING,
+                           UptimeMs=round(tick * TS_S * 1000))
+            if self.on_second and tick % second == second - 1:
+                self.on_second(self.snapshot())
+            if tick == last_tick:
+                break
+            self._prepare_sensor_frames(tick + 1)
 
     @property
     def rx_dropped(self) -> int:
@@ -159,16 +143,10 @@ class EmulatorNode:
     def _apply_faults(self, now: float) -> None:
         while not self._faults.empty():
             fault = self._faults.get()
-            if fault.kind == "payload":
-                self.plant.set_payload(fault.value)
-            elif fault.kind == "gauge_offset":
-                self.gauge.offset_nm = fault.value
-            elif fault.kind == "gauge_drift":
-                self.gauge.drift_nm_per_s = fault.value
-            elif fault.kind == "gauge_noise":
-                self.gauge.noise_std_nm = fault.value
-            elif fault.kind == "corrupt" and fault.frame_id is not None:
+            if fault.kind == "corrupt" and fault.frame_id is not None:
                 self._corrupt[fault.frame_id] += int(fault.value)
+            else:
+                apply_plant_fault(self.plant, self.gauge, fault.kind, fault.value)
             if self.on_fault:
                 self.on_fault(fault, now)
 
@@ -183,12 +161,11 @@ class EmulatorNode:
                                bool(cmd["FaultReset"]), theta_m)
         set_point = self.drive.tick(now, theta_m)
         self._voltage = self.plant.voltage(set_point)
-        if self.truth:
-            self.truth.write((tick, round(now, 6), round(time.time(), 6), set_point, theta_m,
-                              self.plant.theta_t,
-                              self.plant.gauge_torque, self._sample[1], self._sample[0],
-                              self.plant.params.payload_kg, self._voltage, self.drive.state,
-                              self.drive.fault_code, self._cmd_due_tick))
+        if self.record:
+            self.record(TruthRow(tick, round(now, 6), round(time.time(), 6), set_point, theta_m,
+                                 self.plant.theta_t, self.plant.gauge_torque, self._sample[1],
+                                 self._sample[0], self.plant.params.payload_kg, self._voltage,
+                                 self.drive.state, self.drive.fault_code, self._cmd_due_tick))
         self.plant.step(set_point)
         self.gauge.advance(TS_S)
 

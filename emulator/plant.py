@@ -70,8 +70,13 @@ class PlantParams:
 
     @property
     def omega(self) -> float:
-        """Clamped-base vibration frequency sqrt(k/(m·l²)) [rad/s]."""
-        return math.sqrt(self.stiffness_nm_per_rad / self.link_inertia)
+        """Clamped-base vibration frequency sqrt(k/(m·l²)) [rad/s] at this payload."""
+        return float(self.omega_at(self.payload_kg))
+
+    def omega_at(self, payload_kg: float | np.ndarray) -> float | np.ndarray:
+        """Clamped-base vibration frequency sqrt(k/(m·l²)) [rad/s] with tip mass ``payload_kg``
+        [kg] (a number or an array: the truth of a recorded trace)."""
+        return np.sqrt(self.stiffness_nm_per_rad / (payload_kg * self.length_m**2))
 
     @property
     def link_damping(self) -> float:

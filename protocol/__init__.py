@@ -1,1 +1,6 @@
-"""CAN protocol of the rig: the DBC, frame codecs, E2E protection and timing constants."""
+"""What every flexhil process shares and nothing else: the DBC (the single source of frames and
+signals) with its codecs and E2E protection, timing constants, the Zenoh link's keys, payloads,
+endpoints, sessions and security settings, the fault registry, and the error types.
+
+Imports nothing of flexhil's other packages.
+"""

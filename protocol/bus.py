@@ -12,17 +12,24 @@ from typing import Any
 
 import can
 
+from protocol.errors import LinkError
+
 
 def open_bus(bus_cfg: dict[str, Any]) -> can.BusABC:
-    """A python-can bus for ``bus_cfg`` = {interface, channel, port, bitrate}."""
+    """A python-can bus for ``bus_cfg`` = {interface, channel, port, bitrate}; raises LinkError
+    when the backend cannot open it."""
     interface = bus_cfg["interface"]
     channel = bus_cfg["channel"]
-    if interface == "udp_multicast":
-        return can.Bus(interface="udp_multicast", channel=channel, port=bus_cfg["port"], fd=False)
-    if interface == "socketcan":
-        return can.Bus(interface="socketcan", channel=channel)
-    if interface == "virtual":
-        return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    try:
+        if interface == "udp_multicast":
+            return can.Bus(interface="udp_multicast", channel=channel, port=bus_cfg["port"],
+                           fd=False)
+        if interface == "socketcan":
+            return can.Bus(interface="socketcan", channel=channel)
+        if interface == "virtual":
+            return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    except (can.CanError, OSError) as err:
+        raise LinkError(f"bus: cannot open {interface} {channel}: {err}") from None
     raise ValueError(f"bus.interface = {interface!r}: must be udp_multicast, socketcan or virtual")
 
 

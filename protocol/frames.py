@@ -249,3 +249,10 @@ def restamp(frame: can.Message, stamp: int) -> int | None:
     e2e.protect(packed, msg.frame_id, e2e.counter_of(data))
     frame.data = packed
     return before
+
+
+DRIVE_STATES = choice_values("DRIVE_STATUS", "State")
+"""DRIVE_STATUS State name -> value (DISABLED, ENABLED, FAULT)."""
+NODE_STATES = choice_values("HEARTBEAT_EMULATOR", "NodeState")
+"""HEARTBEAT NodeState name -> value (BOOT, RUNNING, STOPPING, FAULT; the same in every
+HEARTBEAT frame of the DBC)."""

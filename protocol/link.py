@@ -7,11 +7,8 @@ with ``fault/ack`` (their acknowledgements), and liveliness tokens ``alive/<proc
 A CAN sample is one msgpack map ``{seq, t_src, frames}``: ``seq`` numbers the sender's samples
 from 0, ``t_src`` is ``time.time()`` at the source [s], ``frames`` a list of
 ``[arbitration_id, data, timestamp, flags, dlc]`` (timestamp [s] as the source saw the frame,
-flags: FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR). Fault commands and acks are msgpack maps too.
-
-Topology: the gateway is the rig end of the link, a Zenoh peer listening on ``link.endpoint``;
-every other process (console-side buses, ``hil fault``, the emulator's fault listener) is a
-Zenoh client of it, so the gateway routes between them.
+flags: FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR). Fault commands and acks are msgpack maps too;
+the fault kinds are protocol.faults', the sessions protocol.sessions'.
 """
 
 from __future__ import annotations
@@ -19,29 +16,14 @@ from __future__ import annotations
 import json
 import time
 import uuid
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import can
 import msgpack
 
-from protocol.frames import database
-
-if TYPE_CHECKING:
-    import zenoh
-
-    from protocol.security import LinkSecurity
-
 PREFIX = "hil"
 FLAG_EXTENDED, FLAG_REMOTE, FLAG_ERROR = 1, 2, 4
-EMULATOR_NODES = frozenset({"RIG_CLOCK", "ENCODER", "GAUGE_AMP", "DRIVE"})
-
-# fault kind -> unit of its value (corrupt: a frame count)
-LINK_FAULTS = {"delay": "s", "return-delay": "s", "link-cut": "s", "jitter": "s", "loss": ""}
-PLANT_FAULTS = {"payload": "kg", "gauge-offset": "N·m", "gauge-drift": "N·m/s",
-                "gauge-noise": "N·m"}
-FAULT_KINDS = (*LINK_FAULTS, *PLANT_FAULTS, "corrupt")
 
 REORDER_WINDOW = 8
 """Samples a receiver holds while waiting for a missing one."""
@@ -296,76 +278,3 @@ class FaultAck:
 
     def as_json(self) -> str:
         return json.dumps(asdict(self))
-
-
-def fault_target(kind: str, frame_id: int | None = None) -> str:
-    """Who applies fault ``kind``: ``gateway`` (link faults, corrupting frames it carries) or
-    ``emulator`` (plant and sensor faults, corrupting frames the emulated devices send).
-    Raises ValueError for an unknown kind, KeyError for a frame id not in the DBC."""
-    if kind in LINK_FAULTS:
-        return "gateway"
-    if kind in PLANT_FAULTS:
-        return "emulator"
-    if kind == "corrupt":
-        if frame_id is None:
-            raise ValueError("corrupt needs a frame id")
-        senders = set(database().get_message_by_frame_id(frame_id).senders)
-        return "emulator" if senders & EMULATOR_NODES else "gateway"
-    raise ValueError(f"fault kind {kind!r}: must be one of {', '.join(FAULT_KINDS)}")
-
-
-# -- sessions -----------------------------------------------------------------------------------
-
-ENDPOINT_ENV = "HIL_LINK_ENDPOINT"
-
-
-def split_endpoints(endpoints: str | list[str] | tuple[str, ...]) -> list[str]:
-    """``"tcp/a:1,tcp/b:2"`` or a list -> a list of Zenoh locators."""
-    items = endpoints.split(",") if isinstance(endpoints, str) else list(endpoints)
-    out = [e.strip() for e in items if e.strip()]
-    if not out:
-        raise ValueError("no Zenoh endpoint given")
-    return out
-
-
-def session_config(endpoints: list[str], listen: bool,
-                   connect_timeout_s: float | None = 5.0,
-                   security: LinkSecurity | None = None) -> zenoh.Config:
-    """A Zenoh config: ``listen`` -> a peer listening on ``endpoints`` (the gateway); otherwise
-    a client connecting to them, waiting up to ``connect_timeout_s`` [s] (None: for ever).
-    ``security`` (protocol.security, from ``[link.security]``) switches ``tcp/`` endpoints to
-    ``tls/`` and adds TLS, authentication and, on the gateway, the access-control list; it
-    raises SecurityError when a file it needs is missing."""
-    import zenoh
-
-    if security is not None:
-        endpoints = security.endpoints(endpoints)
-    cfg = zenoh.Config()
-    if security is not None:
-        security.apply(cfg, listen)
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("scouting/gossip/enabled", "false")
-    if listen:
-        cfg.insert_json5("mode", '"peer"')
-        cfg.insert_json5("listen/endpoints", json.dumps(endpoints))
-    else:
-        timeout_ms = -1 if connect_timeout_s is None else max(1, round(connect_timeout_s * 1000))
-        cfg.insert_json5("mode", '"client"')
-        cfg.insert_json5("connect/endpoints", json.dumps(endpoints))
-        cfg.insert_json5("connect/timeout_ms", json.dumps({"client": timeout_ms}))
-        cfg.insert_json5("connect/exit_on_failure", json.dumps({"client": True}))
-        cfg.insert_json5("connect/retry", json.dumps(
-            {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}))
-    return cfg
-
-
-def direct_callback(fn: Callable[[Any], None]) -> Any:
-    """A Zenoh handler running ``fn`` on Zenoh's receiving thread rather than on a Python
-    thread of its own: one hand-over less per sample, and no non-daemon thread that keeps the
-    interpreter from exiting when a session is left open."""
-    import zenoh
-
-    try:
-        return zenoh.handlers.Callback(fn, indirect=False)
-    except TypeError:  # a zenoh without the (unstable) option
-        return fn

@@ -20,11 +20,13 @@ Every process builds its Zenoh config through ``LinkSecurity.from_config(cfg)`` 
 
 from __future__ import annotations
 
-import ipaddress
 import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from protocol.endpoints import host_of, is_loopback, split_endpoints
+from protocol.errors import ConfigError
 
 if TYPE_CHECKING:
     import zenoh
@@ -39,34 +41,11 @@ PROTECTED = ("can/down", "ref", "fault/**")
 KEYS_HINT = "generate a test set with `hil keys`"
 
 
-class SecurityError(ValueError):
-    """A ``[link.security]`` setting that cannot work; reads like a ConfigError."""
+class SecurityError(ConfigError):
+    """A ``[link.security]`` setting that cannot work (``hil.toml: link.security.KEY = ...``)."""
 
     def __init__(self, key: str, value: object, rule: str) -> None:
-        self.key, self.value, self.rule = key, value, rule
-        shown = f'"{value}"' if isinstance(value, str) else str(value)
-        super().__init__(f"hil.toml: link.security.{key} = {shown}: {rule}")
-
-
-def _host_of(endpoint: str) -> tuple[str, str]:
-    """``"tcp/127.0.0.1:7447#iface=lo"`` -> ("tcp", "127.0.0.1")."""
-    proto, _, rest = endpoint.partition("/")
-    address = rest.split("?")[0].split("#")[0]
-    if address.startswith("["):
-        return proto, address[1:].partition("]")[0]
-    host, sep, _port = address.rpartition(":")
-    return proto, host if sep else address
-
-
-def is_loopback(endpoint: str) -> bool:
-    """True for an endpoint on ``localhost``, ``127.0.0.0/8`` or ``::1``."""
-    _, host = _host_of(endpoint)
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+        super().__init__("hil.toml", f"link.security.{key}", value, rule)
 
 
 @dataclass(frozen=True)
@@ -90,8 +69,6 @@ class LinkSecurity:
     def from_config(cls, cfg: dict[str, Any], endpoints: list[str] | None = None) -> LinkSecurity:
         """The security of ``cfg`` (validated hil.toml) for ``endpoints`` (default
         ``link.endpoint``); ``auto`` becomes ``off`` on plain loopback endpoints, else mtls."""
-        from protocol.link import split_endpoints
-
         sec = dict(cfg["link"].get("security") or {"mode": "off"})
         endpoints = split_endpoints(endpoints or cfg["link"]["endpoint"])
         requested = sec.pop("mode", "off")
@@ -115,7 +92,7 @@ class LinkSecurity:
         for a protocol that cannot carry TLS, or ``tls/`` with security off."""
         out = []
         for endpoint in endpoints:
-            proto, _ = _host_of(endpoint)
+            proto, _ = host_of(endpoint)
             if not self.on:
                 if proto == "tls":
                     raise SecurityError("mode", self.requested,

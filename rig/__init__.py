@@ -1,1 +1,8 @@
-"""Rig side of flexhil: configuration, link, console, orchestration, reports and the hil CLI."""
+"""The rig around the plant and the controller (DESIGN §2): configuration (``config``: hil.toml),
+scenarios (``scenario``), what every long-running process shares (``process``), and in
+sub-packages by concern: ``link`` (the gateway), ``zenoh_bus`` (the python-can interface),
+``console``, ``runs``, ``records``, ``security``, ``bench`` and ``cli`` (the ``hil`` command).
+
+It holds no algorithm code: the plant is emulator's, the controller controller's, frames, link
+payloads, faults and errors protocol's. Nothing below rig imports it.
+"""

@@ -1,17 +1,21 @@
 """Loading and validation of hil.toml (the single source of defaults) with --set overrides.
 
-Every key of hil.toml has a rule here; a value that breaks its rule, an unknown key or a missing
-key raises ConfigError, whose message reads ``hil.toml: plant.payload_kg = -1: must be > 0``.
+Every key of hil.toml has a rule here (the keys a fault changes at run time take the fault's range
+from protocol.faults); a value that breaks its rule, is not finite, an unknown key or a missing
+key raises ConfigError, whose message reads
+``hil.toml: plant.payload_kg = -1: must be in [0.001, 10]``.
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from rig.errors import MISSING, ConfigError
+from protocol.errors import MISSING, ConfigError
+from protocol.faults import KINDS as FAULTS
 
 DEFAULT_PATH = Path("hil.toml")
 
@@ -32,7 +36,6 @@ RULES: dict[str, tuple[type, Any]] = {
     "timing.late_threshold_s": (float, (1e-6, 0.002)),
     "timing.spin_s": (float, (0.0, 0.002)),
     "timing.realtime_priority": (int, (0, 99)),
-    "plant.payload_kg": (float, POS),
     "plant.length_m": (float, POS),
     "plant.stiffness_nm_per_rad": (float, POS),
     "plant.damping_ratio": (float, (0.0, 0.5)),
@@ -48,15 +51,8 @@ RULES: dict[str, tuple[type, Any]] = {
     "drive.friction_velocity_rad_s": (float, (1e-4, 10.0)),
     "drive.integral_pole_rad_s": (float, NONNEG),
     "encoder.lsb_rad": (float, (1e-5, 0.01)),
-    "gauge.offset_nm": (float, (-5.0, 5.0)),
-    "gauge.drift_nm_per_s": (float, (-1.0, 1.0)),
-    "gauge.noise_std_nm": (float, NONNEG),
     "gauge.saturation_nm": (float, (0.01, 10.0)),
     "gauge.seed": (int, NONNEG),
-    "link.forward_delay_s": (float, (0.0, 5.0)),
-    "link.return_delay_s": (float, (0.0, 5.0)),
-    "link.jitter_s": (float, (0.0, 0.5)),
-    "link.loss": (float, FRACTION),
     "link.endpoint": (str, "nonempty"),
     "link.seed": (int, NONNEG),
     "link.connect_timeout_s": (float, (0.01, 600.0)),
@@ -132,6 +128,9 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.error_fit_reference_ratio": (float, (1.0, 1000.0)),
     "supervisor.error_provisional_kd_factor": (float, FRACTION),
 }
+RULES.update({kind.config_key: (float, (kind.low, kind.high)) for kind in FAULTS.values()
+              if kind.config_key})
+"""The keys a fault changes at run time take the fault's range (protocol.faults)."""
 PATH_KEYS = tuple(k for k in RULES if k.startswith("link.security.") and k.endswith("_file"))
 """File paths: relative ones are taken from the config file's folder (from the working
 directory when given with --set); an empty one means unset."""
@@ -259,6 +258,8 @@ def _coerce(source: str, key: str, value: Any, kind: type) -> Any:
 
 
 def _rule_problem(value: Any, rule: Any) -> str | None:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "must be a finite number"
     if rule is None:
         return None
     if rule == POS:

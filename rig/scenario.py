@@ -4,10 +4,10 @@
     [config]    hil.toml overrides for this scenario, "section.key" = value
     [compare]   overrides of a second run shown beside it (e.g. "smith.adaptive" = false)
     [[moves]]   at_s, to_rad, duration_s, shape = "quintic" | "ramp" | "step"   (tip reference)
-    [[events]]  at_s, kind, value    kinds: EVENT_KINDS
-    [[expect]]  metric, op, bound, mode = "both" | "sil" | "hil"   (names: rig.metrics.METRICS)
+    [[events]]  at_s, kind, value    kinds and value ranges: protocol.faults (``event``)
+    [[expect]]  metric, op, bound, mode = "both" | "sil" | "hil"   (names: METRICS)
 
-Errors name the file, the key and the rule, like the configuration's.
+Errors (ScenarioError) name the file, the key and the rule, like the configuration's.
 """
 
 from __future__ import annotations
@@ -17,20 +17,35 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.errors import ScenarioError
+from protocol.faults import EVENTS
 from rig import config
-from rig.errors import ConfigError
 
 SCENARIO_DIR = Path("scenarios")
 SHAPES = ("quintic", "ramp", "step")
-EVENT_KINDS = {
-    "payload": "tip mass [kg]",
-    "delay": "forward link delay [s]",
-    "gauge_offset": "gauge offset [N·m]",
-    "gauge_drift": "gauge offset drift [N·m/s]",
-    "link_cut": "link cut-off duration [s]",
-    "controller_restart": "controller down time [s]",
-}
 OPS = ("<=", ">=", "<", ">", "==")
+METRICS = {  # the figures an expectation may bound (rig.runs.metrics computes them)
+    "omega.lock_after_onset_s": "first omega lock, s after the motor onset of its move",
+    "omega.lock_error_pct": "|error| of the first omega lock [%]",
+    "tau.lock_after_onset_s": "first tau lock, s after the motor onset of its move",
+    "tau.lock_error_pct": "|error| of the first tau lock [%] (round trip)",
+    "moves.overshoot_pct_max": "largest overshoot of the tuned moves [%] (see _tuned_moves)",
+    "moves.settling_excess_s_max": "largest (settling time - true delay) of the tuned moves",
+    "events.move_settling_s_max": "largest settling time of the first move after each event",
+    "events.ripple_growth_max": "largest growth of the tip ripple between an event and the next"
+                                " move (late / early peak-to-peak; <= 1: not growing)",
+    "moves.steady_state_error_rad_max": "largest |mean tip error| over 1 s, 10 s after a move",
+    "moves.final_ripple_rad_max": "largest tip peak-to-peak over the last 2 s of a rest",
+    "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
+    "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
+    "events.relock_tau_error_pct_max": "largest |tau error| at relock [%]",
+    "outage.faulted": "1 when the drive faulted (watchdog) during every link/controller outage",
+    "outage.recovered_after_s_max": "latest return to ENABLED after an outage and its fault [s]",
+    "outage.hold_motion_rad_max": "largest motor motion while the drive held after an outage",
+    "sim.realtime_factor": "simulated time / wall time",
+    "bus.lost_frames": "frames lost on the bus (HIL only)",
+    "timing.late_ticks": "late rig ticks (HIL only)",
+}
 
 
 @dataclass(frozen=True)
@@ -132,7 +147,7 @@ def find(name_or_path: str) -> Path:
     if candidate.is_file():
         return candidate
     known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
-    raise ConfigError("scenario", "name", name_or_path, f"no such scenario (known: {known})")
+    raise ScenarioError("scenario", "name", name_or_path, f"no such scenario (known: {known})")
 
 
 def load(name_or_path: str) -> Scenario:
@@ -142,7 +157,7 @@ def load(name_or_path: str) -> Scenario:
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(src, "(file)", str(path), f"not valid TOML: {err}") from None
+        raise ScenarioError(src, "(file)", str(path), f"not valid TOML: {err}") from None
     head = data.get("scenario", {})
     duration = _number(src, "scenario.duration_s", head.get("duration_s"), lo=0.1)
     moves = tuple(_move(src, i, m, duration) for i, m in enumerate(data.get("moves", [])))
@@ -151,7 +166,7 @@ def load(name_or_path: str) -> Scenario:
     for section in ("config", "compare"):
         for key in data.get(section, {}):
             if key not in config.RULES:
-                raise ConfigError(src, f"{section}.{key}", data[section][key], "unknown key")
+                raise ScenarioError(src, f"{section}.{key}", data[section][key], "unknown key")
     return Scenario(name=head.get("name", path.stem), description=head.get("description", ""),
                     duration_s=duration, overrides=dict(data.get("config", {})),
                     compare=dict(data.get("compare", {})), moves=moves, events=events,
@@ -161,9 +176,9 @@ def load(name_or_path: str) -> Scenario:
 def _number(src: str, key: str, value: Any, lo: float | None = None,
             hi: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(src, key, "(missing)" if value is None else value, "must be a number")
+        raise ScenarioError(src, key, "(missing)" if value is None else value, "must be a number")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ConfigError(src, key, value, f"must be in [{lo:g}, {hi:g}]" if hi is not None
+        raise ScenarioError(src, key, value, f"must be in [{lo:g}, {hi:g}]" if hi is not None
                           else f"must be >= {lo:g}")
     return float(value)
 
@@ -172,7 +187,7 @@ def _move(src: str, i: int, m: dict[str, Any], duration: float) -> Move:
     key = f"moves[{i}]"
     shape = m.get("shape", "quintic")
     if shape not in SHAPES:
-        raise ConfigError(src, f"{key}.shape", shape, "must be one of " + ", ".join(SHAPES))
+        raise ScenarioError(src, f"{key}.shape", shape, "must be one of " + ", ".join(SHAPES))
     return Move(at_s=_number(src, f"{key}.at_s", m.get("at_s"), 0.0, duration),
                 to_rad=_number(src, f"{key}.to_rad", m.get("to_rad"), -3.0, 3.0),
                 duration_s=_number(src, f"{key}.duration_s", m.get("duration_s", 0.4), 0.0, 60.0),
@@ -182,23 +197,27 @@ def _move(src: str, i: int, m: dict[str, Any], duration: float) -> Move:
 def _event(src: str, i: int, e: dict[str, Any], duration: float) -> Event:
     key = f"events[{i}]"
     kind = e.get("kind")
-    if kind not in EVENT_KINDS:
-        raise ConfigError(src, f"{key}.kind", kind, "must be one of " + ", ".join(EVENT_KINDS))
+    fault = EVENTS.get(kind)
+    if fault is None:
+        raise ScenarioError(src, f"{key}.kind", kind, "must be one of " + ", ".join(EVENTS))
+    value = _number(src, f"{key}.value", e.get("value"))
+    problem = fault.problem(value)
+    if problem:
+        raise ScenarioError(src, f"{key}.value", value, f"{fault.field} {problem}")
     return Event(at_s=_number(src, f"{key}.at_s", e.get("at_s"), 0.0, duration), kind=kind,
-                 value=_number(src, f"{key}.value", e.get("value")))
+                 value=value)
 
 
 def _expect(src: str, i: int, e: dict[str, Any]) -> Expectation:
-    from rig.runs.metrics import METRICS
-
     key = f"expect[{i}]"
     metric, op = e.get("metric"), e.get("op")
     if metric not in METRICS:
-        raise ConfigError(src, f"{key}.metric", metric, "unknown metric (see rig/metrics.py)")
+        raise ScenarioError(src, f"{key}.metric", metric,
+                            "unknown metric (see rig.scenario.METRICS)")
     if op not in OPS:
-        raise ConfigError(src, f"{key}.op", op, "must be one of " + ", ".join(OPS))
+        raise ScenarioError(src, f"{key}.op", op, "must be one of " + ", ".join(OPS))
     mode = e.get("mode", "both")
     if mode not in MODES:
-        raise ConfigError(src, f"{key}.mode", mode, "must be one of " + ", ".join(MODES))
+        raise ScenarioError(src, f"{key}.mode", mode, "must be one of " + ", ".join(MODES))
     return Expectation(metric=metric, op=op, bound=_number(src, f"{key}.bound", e.get("bound")),
                        mode=mode)

@@ -22,11 +22,12 @@ from pathlib import Path
 import can
 import numpy as np
 
-from emulator.clock import lateness_stats, tune_for_realtime
+from emulator.clock import lateness_stats
 from protocol.bus import open_bus
 from protocol.frames import FrameEncoder, message
 from protocol.timing import TS_S
 from rig import config
+from rig.process import tune_for_realtime
 
 SYNC_ID = message("SYNC").frame_id
 PERIODIC_ID = 0x7F0

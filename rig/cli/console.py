@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
 from pathlib import Path
 from typing import Any
 
-from protocol.link import LinkKeys, session_config, split_endpoints
-from protocol.security import LinkSecurity
+from protocol.link import LinkKeys
+from protocol.sessions import client_session
 from rig import config, scenario
 from rig.console.engine import Console, play, write_log
+from rig.process import stop_on_signals
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -25,23 +24,14 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
-
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.script) if args.script else None
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
-    try:
-        session = zenoh.open(session_config(split_endpoints(cfg["link"]["endpoint"]),
-                                            listen=False, security=LinkSecurity.from_config(cfg)))
-    except zenoh.ZError as err:
-        print(f"error: console: cannot reach the rig at {cfg['link']['endpoint']}: {err}",
-              file=sys.stderr)
-        return 1
+    session = client_session(cfg, "console")
     token = session.liveliness().declare_token(keys.alive("console"))
     console = Console(session, keys, cfg["link"]["ack_timeout_s"])
     stopping = [False]
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stopping.__setitem__(0, True))
+    stop_on_signals(lambda: stopping.__setitem__(0, True))
     try:
         if scen is not None:
             play(console, scen, stop=lambda: stopping[0])

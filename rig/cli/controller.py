@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 from pathlib import Path
@@ -18,13 +17,16 @@ from typing import Any
 import can
 
 from controller.core import ControllerCore
-from controller.node import ControllerNode
-from emulator.clock import tune_for_realtime
+from controller.node import ControllerNode, StepRow
 from protocol.bus import open_bus
-from protocol.link import LinkKeys, session_config, split_endpoints
+from protocol.errors import LinkError
+from protocol.link import LinkKeys
 from protocol.operator import decode_ref, encode_telemetry
-from protocol.security import LinkSecurity
+from protocol.sessions import client_session
 from rig import config
+from rig.process import stop_on_signals, tune_for_realtime
+from rig.records.tickcsv import TickCsvWriter
+from rig.zenoh_bus import open_link_bus
 
 FIT_WORKER_START_S = 15.0  # the controller waits this long for its fit worker before going alive
 # (hil run waits 30 s for it in all, process start and Zenoh session included)
@@ -65,35 +67,31 @@ class Reference:
 
 
 def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
-    if site == "rig":
-        return open_bus(cfg["bus"])
-    return can.Bus(interface="zenoh", channel=f"hil/{cfg['rig']['name']}",
-                   endpoint=cfg["link"]["endpoint"], security=LinkSecurity.from_config(cfg))
+    """The rig's bus: the local one at the rig site, through the Zenoh link at the console's."""
+    return open_bus(cfg["bus"]) if site == "rig" else open_link_bus(cfg)
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
-
     cfg = config.load(args.config, args.overrides)
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
+    bus = open_controller_bus(cfg, args.site)
     try:
-        bus = open_controller_bus(cfg, args.site)
-        session = zenoh.open(session_config(split_endpoints(cfg["link"]["endpoint"]),
-                                            listen=False, security=LinkSecurity.from_config(cfg)))
-    except (can.CanError, zenoh.ZError) as err:
-        print(f"error: controller: cannot reach the rig: {err}", file=sys.stderr)
-        return 1
+        session = client_session(cfg, "controller")
+    except LinkError:
+        bus.shutdown()
+        raise
     reference = Reference()
     subscriber = session.declare_subscriber(keys.ref, reference.on_sample)
     publisher = session.declare_publisher(keys.telemetry("controller"))
     tuned = tune_for_realtime(cfg["controller"]["realtime_priority"], all_threads=True)
+    steps = TickCsvWriter(args.trace, StepRow._fields) if args.trace else None
     node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference,
-                          lambda values: publisher.put(encode_telemetry(values)), args.trace)
+                          lambda values: publisher.put(encode_telemetry(values)),
+                          steps.write if steps else None)
     if not node.fits.wait_ready(FIT_WORKER_START_S):
         print("controller: the fit worker is not up yet; going on", file=sys.stderr)
     token = session.liveliness().declare_token(keys.alive("controller"))  # ready: hil run starts
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: node.stop())
+    stop_on_signals(node.stop)
     if not args.quiet:
         print(f"controller ({args.site} site) on {bus.channel_info} "
               f"({', '.join(tuned) or 'default scheduling'}); Ctrl-C stops", flush=True)
@@ -108,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
                 entity.undeclare()
         session.close()
         bus.shutdown()
+        if steps:
+            steps.close()
     if not args.quiet:
         print(json.dumps({k: snapshot[k] for k in ("steps", "stale_sends", "lost_frames")}))
     return 0

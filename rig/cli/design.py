@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
 
 from controller.fractional import FractionalSettings
@@ -33,13 +32,9 @@ def run(args: argparse.Namespace) -> int:
     omega = cfg["smith"]["omega0_rad_s"] if args.omega is None else args.omega
     rule = TuningRule.from_config(cfg)
     pm = rule.phase_margin_deg if args.phase_margin is None else args.phase_margin
-    try:
-        wc = rule.crossover(omega) if args.crossover is None else args.crossover
-        mu = cfg["smith"]["mu0_s"] if args.with_motor else None
-        d = design(pm, wc, omega, TS_S, FractionalSettings.from_config(cfg), mu)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    wc = rule.crossover(omega) if args.crossover is None else args.crossover
+    mu = cfg["smith"]["mu0_s"] if args.with_motor else None
+    d = design(pm, wc, omega, TS_S, FractionalSettings.from_config(cfg), mu)
     if args.nyquist:
         from controller.design_plot import plot_nyquist
 

@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
-import sys
 from pathlib import Path
 from typing import Any
 
-from emulator.clock import tune_for_realtime
 from emulator.node import EmulatorNode
+from emulator.truth import TruthRow
 from protocol.bus import open_bus
+from protocol.errors import InputError
 from rig import config
 from rig.cli.summary import format_emulator_line, print_emulator_summary
+from rig.process import stop_on_signals, tune_for_realtime
+from rig.records.tickcsv import TickCsvWriter
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -31,23 +32,22 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
-    if args.duration is not None and args.duration <= 0:
-        print(f"error: --duration = {args.duration}: must be > 0", file=sys.stderr)
-        return 2
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration = {args.duration}: must be > 0")
     tuned = tune_for_realtime(cfg["timing"]["realtime_priority"])
     bus = open_bus(cfg["bus"])
     live = None if args.quiet else (lambda snap: print(format_emulator_line(snap), flush=True))
-    node = EmulatorNode(cfg, bus, trace_path=args.trace, on_second=live)
+    truth = TickCsvWriter(args.trace, TruthRow._fields) if args.trace else None
+    node = EmulatorNode(cfg, bus, truth.write if truth else None, on_second=live)
     faults = None
     if args.zenoh:
-        from emulator.faults import FaultListener
-        from protocol.link import split_endpoints
+        from emulator.fault_listener import FaultListener
+        from protocol.endpoints import split_endpoints
         from protocol.security import LinkSecurity
 
         faults = FaultListener(node, cfg["rig"]["name"], split_endpoints(cfg["link"]["endpoint"]),
                                security=LinkSecurity.from_config(cfg)).start()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: node.stop())
+    stop_on_signals(node.stop)
     if not args.quiet:
         bus_cfg = cfg["bus"]
         print(f"emulator on {bus_cfg['interface']} {bus_cfg['channel']}:{bus_cfg['port']} "
@@ -57,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if faults:
             faults.close()
+        if truth:
+            truth.close()
         bus.shutdown()
         snapshot = node.snapshot()
         if args.summary:

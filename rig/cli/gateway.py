@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
-from emulator.clock import tune_for_realtime
 from protocol.bus import open_bus
-from protocol.link import session_config, split_endpoints
+from protocol.endpoints import split_endpoints
+from protocol.errors import InputError, LinkError
 from protocol.security import LinkSecurity
+from protocol.sessions import open_session
 from rig import config
 from rig.link.gateway import Gateway, timing_stats_us
+from rig.process import log_line, stop_on_signals, tune_for_realtime
 from rig.security.refusals import RefusalLog
 
 
@@ -30,14 +29,6 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
                    help="write the final counters and timing as JSON")
     p.add_argument("--quiet", action="store_true", help="no live line (faults are still logged)")
     p.set_defaults(func=run)
-
-
-def log(text: str) -> None:
-    """One log line with the wall-clock time (one write: threads may log at the same time)."""
-    now = time.time()
-    sys.stdout.write(f"{time.strftime('%H:%M:%S', time.localtime(now))}."
-                     f"{int(now % 1 * 1000):03d} {text}\n")
-    sys.stdout.flush()
 
 
 class LiveLine:
@@ -60,52 +51,56 @@ class LiveLine:
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
-
     cfg = config.load(args.config, args.overrides)
-    if args.duration is not None and args.duration <= 0:
-        print(f"error: --duration = {args.duration}: must be > 0", file=sys.stderr)
-        return 2
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration = {args.duration}: must be > 0")
     security = LinkSecurity.from_config(cfg)
-    endpoints = security.endpoints(split_endpoints(cfg["link"]["endpoint"]))
-    zenoh_cfg = session_config(endpoints, listen=True, security=security)
-    refusals = RefusalLog(security, log).start() if security.on else None
+    refusals = RefusalLog(security, log_line).start() if security.on else None
+    snapshot: dict[str, Any] = {}
     try:
-        session = zenoh.open(zenoh_cfg)
-    except zenoh.ZError as err:
-        if refusals:
-            refusals.close()
-        print(f"error: gateway: cannot listen on {','.join(endpoints)}: "
-              f"{str(err).split(' at /')[0]}", file=sys.stderr)
-        return 1
-    if refusals:
-        refusals.watch(session)
-    bus = open_bus(cfg["bus"])
-    gateway = Gateway(cfg, bus, session, log=log, on_second=None if args.quiet else LiveLine(),
-                      bus_log=args.bus_log)
-    try:
-        gateway.declare()
-        tuned = tune_for_realtime(cfg["gateway"]["realtime_priority"])
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: gateway.stop())
-        link, bus_cfg = cfg["link"], cfg["bus"]
-        log(f"gateway hil/{cfg['rig']['name']} on {','.join(endpoints)} <-> {bus_cfg['interface']} "
-            f"{bus_cfg['channel']}:{bus_cfg['port']}; forward {link['forward_delay_s']:g} s, "
-            f"return {link['return_delay_s']:g} s ({', '.join(tuned) or 'default scheduling'})")
-        log(f"gateway: {security.describe(listen=True)}")
-        gateway.run(args.duration)
+        serve(cfg, args, security, refusals, snapshot)
     finally:
-        session.close()
-        bus.shutdown()
-        snapshot = gateway.snapshot()
         if refusals:
             refusals.close()
+        if snapshot and refusals:
             snapshot["security"] = {"mode": security.mode, **refusals.counts}
-        if args.summary:
+        if args.summary and snapshot:
             Path(args.summary).write_text(json.dumps(snapshot, indent=1))
     if not args.quiet:
         print_summary(snapshot)
     return 0
+
+
+def serve(cfg: dict[str, Any], args: argparse.Namespace, security: LinkSecurity,
+          refusals: RefusalLog | None, snapshot: dict[str, Any]) -> None:
+    """Open the session and the rig bus and run the gateway until it is stopped; its final
+    figures go into ``snapshot`` (also when it fails)."""
+    endpoints = security.endpoints(split_endpoints(cfg["link"]["endpoint"]))
+    session = open_session(endpoints, listen=True, security=security, who="gateway")
+    if refusals:
+        refusals.watch(session)
+    try:
+        bus = open_bus(cfg["bus"])
+    except LinkError:
+        session.close()
+        raise
+    gateway = Gateway(cfg, bus, session, log=log_line,
+                      on_second=None if args.quiet else LiveLine(), bus_log=args.bus_log)
+    try:
+        gateway.declare()
+        tuned = tune_for_realtime(cfg["gateway"]["realtime_priority"])
+        stop_on_signals(gateway.stop)
+        link, bus_cfg = cfg["link"], cfg["bus"]
+        log_line(f"gateway hil/{cfg['rig']['name']} on {','.join(endpoints)} <-> "
+                 f"{bus_cfg['interface']} {bus_cfg['channel']}:{bus_cfg['port']}; forward "
+                 f"{link['forward_delay_s']:g} s, return {link['return_delay_s']:g} s "
+                 f"({', '.join(tuned) or 'default scheduling'})")
+        log_line(f"gateway: {security.describe(listen=True)}")
+        gateway.run(args.duration)
+    finally:
+        session.close()
+        bus.shutdown()
+        snapshot.update(gateway.snapshot())
 
 
 def print_summary(snap: dict[str, Any]) -> None:

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Any
 
 from controller.identify import IdentifySettings, identify
 from rig import config
-from rig.records.samples import TraceError, load_trace
+from rig.records.samples import load_trace
 
 UNITS = {"omega": "rad/s", "k": "N·m/rad", "tau": "s", "mu": "s"}
 
@@ -26,11 +25,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
-    try:
-        t, theta_ref, theta_m, gauge = load_trace(args.file)
-    except TraceError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    t, theta_ref, theta_m, gauge = load_trace(args.file)
     overrides = {"input_hold": args.input_hold} if args.input_hold else {}
     result = identify(t, theta_ref, theta_m, gauge, IdentifySettings.from_config(cfg, **overrides))
     locks = {name: result[name] for name in UNITS}

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
 from rig.security.keys import (
     DEFAULT_HOSTS,
     DEFAULT_NAMES,
-    KeysError,
     generate,
     parse_hosts,
     parse_names,
@@ -36,15 +34,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        names = parse_names(args.names)
-        keys = generate(Path(args.out), names, parse_hosts(args.hosts), args.days)
-    except KeysError as err:
-        print(f"error: keys: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"error: keys: {err.filename or args.out}: {err.strerror}", file=sys.stderr)
-        return 2
+    names = parse_names(args.names)
+    keys = generate(Path(args.out), names, parse_hosts(args.hosts), args.days)
     console = "console" if "console" in names else names[0]
     print(f"# wrote {keys.out}: CA, gateway certificate for {args.hosts}, "
           f"identities {', '.join(names)}; put in hil.toml (mode mtls or tls-password):")

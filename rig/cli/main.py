@@ -1,6 +1,8 @@
 """Entry point of the ``hil`` command: common options, subcommand dispatch, one-line errors.
 
-Exit codes: 0 success, 1 a run whose expectations failed, 2 bad input (configuration, arguments).
+Every error a user can act on is a protocol.errors.HilError, caught here and only here: one line
+on stderr, exit code ``exit_code`` (2 for bad input, 1 when the rig is unreachable). Exit codes
+otherwise: 0 success, 1 a run whose expectations failed, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from protocol.security import SecurityError
+from protocol.errors import HilError
 from rig.cli import (
     bench,
     console,
@@ -23,7 +25,6 @@ from rig.cli import (
     run,
     sim,
 )
-from rig.errors import ConfigError
 
 SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench,
                keys)
@@ -47,9 +48,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, SecurityError) as err:
+    except HilError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 2
+        return err.exit_code
     except KeyboardInterrupt:
         return 130
 

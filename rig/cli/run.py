@@ -24,7 +24,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.progress import Progress
 
-    from rig.runs import hil as hilrun
+    from rig.runs.pipeline import run_hil
 
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.scenario)
@@ -34,8 +34,8 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: holder and holder[0].stop())
     with Progress(transient=False) as bar:
         task = bar.add_task(f"{scen.name} (hil, {scen.duration_s:.0f} s)", total=1.0)
-        body, folder = hilrun.run(scen, cfg, args.config, args.overrides, Path(args.runs),
-                                  lambda f: bar.update(task, completed=f), holder.append)
+        body, folder = run_hil(scen, cfg, args.config, args.overrides, Path(args.runs),
+                               lambda f: bar.update(task, completed=f), holder.append)
         bar.update(task, completed=1.0)
     if body.get("cut_short"):
         print(f"hil run: cut short; what was recorded is in {folder}", file=sys.stderr)

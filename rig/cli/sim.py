@@ -32,13 +32,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"\r{scen.name} {stage}: {fraction * 100:5.1f} %", end="", file=sys.stderr,
               flush=True)
 
-    from rig.runs import evaluate as simrun
+    from rig.runs.pipeline import run_sil
 
-    try:
-        body, folder = simrun.run(scen, cfg, Path(args.runs), progress, not args.no_compare)
-    except ValueError as err:
-        print(f"\nerror: {err}", file=sys.stderr)
-        return 2
+    body, folder = run_sil(scen, cfg, Path(args.runs), progress, not args.no_compare)
     print("", file=sys.stderr)
     print_run_summary(body, folder)
     return 0 if body["passed"] else 1

@@ -13,14 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.faults import EVENTS
 from protocol.link import FaultCommand, LinkKeys
 from protocol.operator import decode_telemetry, encode_ref
 from rig.console.faults import FaultTimeout, describe, send_fault
 from rig.scenario import Scenario
 
-# scenario event kinds -> ``hil fault`` kinds (controller_restart belongs to ``hil run``)
-FAULT_OF_EVENT = {"payload": "payload", "delay": "delay", "gauge_offset": "gauge-offset",
-                  "gauge_drift": "gauge-drift", "link_cut": "link-cut"}
 REF_PERIOD_S = 0.005
 
 
@@ -91,8 +89,7 @@ class Console:
 def play(console: Console, scenario: Scenario, stop: Callable[[], bool] = lambda: False,
          on_event: Callable[[dict], None] | None = None) -> float:
     """Play ``scenario``'s reference and events in real time; returns the wall time of t = 0."""
-    events = sorted((e for e in scenario.events if e.kind in FAULT_OF_EVENT),
-                    key=lambda e: e.at_s)
+    events = sorted((e for e in scenario.events if EVENTS[e.kind].command), key=lambda e: e.at_s)
     t0 = time.time()
     console.state.note("start", scenario=scenario.name, t0_wall_s=t0)
     n = 0
@@ -102,7 +99,7 @@ def play(console: Console, scenario: Scenario, stop: Callable[[], bool] = lambda
             break
         while events and events[0].at_s <= t:
             ev = events.pop(0)
-            console.fault(FAULT_OF_EVENT[ev.kind], ev.value)
+            console.fault(EVENTS[ev.kind].name, ev.value)
             console.state.note("event", event=ev.kind, value=ev.value, at_s=ev.at_s)
             if on_event:
                 on_event({"at_s": ev.at_s, "kind": ev.kind, "value": ev.value})

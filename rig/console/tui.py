@@ -21,6 +21,7 @@ from rich.console import Group
 from rich.live import Live
 from rich.table import Table
 
+from protocol.errors import InputError
 from protocol.frames import choice_names
 from rig.console.engine import Console
 
@@ -137,7 +138,7 @@ def run_tui(console: Console, cfg: dict[str, Any], stop: Callable[[], bool],
             capture: str | None = None) -> None:
     """Live view until q or ``stop()``; ``capture`` gets the last screen as text."""
     if not sys.stdin.isatty():
-        raise SystemExit("error: hil console: no terminal; use --script SCENARIO to run headless")
+        raise InputError("console: no terminal; use --script SCENARIO to run headless")
     op = Operator(console, cfg)
     fd = sys.stdin.fileno()
     saved = termios.tcgetattr(fd)

@@ -1,12 +1,12 @@
-"""Tick stamps on the link: the rig clock's tick times, so a command can be timed from its tick.
+"""The rig clock as the gateway sees it: each tick's deadline in local time, learnt from the SYNCs,
+so a command can be timed from the tick it answers and restamped with the tick it is due at.
 
 A DRIVE_CMD carries the SYNC tick it answers (protocol.frames.tick_stamp). With
 ``link.release_from = "stamp"`` the gateway starts a command's forward delay at that tick's
-deadline plus the return delay that SYNC had (as drawn, jitter included: when a controller on
-time would have sent it), not at the moment the command reached the gateway. Like a playout
-buffer, this keeps the round trip at its configured value whatever the controller host's
-scheduling does, as long as the command comes within ``link.stamp_max_age_s``; later ones are
-timed from their arrival.
+deadline plus the return delay that SYNC had (rig.link.listeners.UpLink), not at the moment the
+command reached the gateway. Like a playout buffer, this keeps the round trip at its configured
+value whatever the controller host's scheduling does, as long as the command comes within
+``link.stamp_max_age_s``; later ones are timed from their arrival.
 
 The deadlines come from the SYNCs heard on the rig bus: a SYNC is never sent before its deadline,
 so the smallest (heard − tick·Ts) of the last few seconds is the rig clock's phase here (plus the
@@ -16,7 +16,6 @@ bus latency of the least late tick); a late tick does not move it.
 from __future__ import annotations
 
 import math
-from array import array
 
 from protocol.frames import TICK_STAMP_MODULO
 
@@ -32,12 +31,9 @@ class TickClock:
         self.newest: int | None = None
         self._min_now = self._min_before = math.inf
         self._window_start = -math.inf
-        self._up_delay = array("d", [math.nan]) * TICK_STAMP_MODULO
 
-    def heard(self, tick: int, t: float, up_delay_s: float | None = None) -> None:
-        """SYNC ``tick`` (the full count) was received at ``t`` [s] and held ``up_delay_s`` [s]
-        on its way up the link (None: not sent up)."""
-        self._up_delay[tick % TICK_STAMP_MODULO] = math.nan if up_delay_s is None else up_delay_s
+    def heard(self, tick: int, t: float) -> None:
+        """SYNC ``tick`` (the full count) was received at ``t`` [s]."""
         if self.newest is not None and tick < self.newest - RESTART_TICKS:
             self._min_now = self._min_before = math.inf  # the rig clock restarted
             self.newest = None
@@ -59,11 +55,6 @@ class TickClock:
         if self.newest is None or phase == math.inf:
             return None
         return math.ceil((t - phase) / self.ts_s - 1e-9)
-
-    def up_delay_of(self, stamp: int) -> float | None:
-        """How long the SYNC whose low 16 bits are ``stamp`` was held on its way up [s]."""
-        d = self._up_delay[stamp % TICK_STAMP_MODULO]
-        return None if d != d else d
 
     def deadline_of(self, stamp: int, now: float) -> float | None:
         """Local deadline [s] of the tick whose low 16 bits are ``stamp``, taken as the newest such

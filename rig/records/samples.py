@@ -16,13 +16,14 @@ import can
 import numpy as np
 
 from emulator.drive import SetPointQueue
+from protocol.errors import InputError
 from protocol.frames import TICK_STAMP_MODULO, FrameChecker
 
 CSV_COLUMNS = ("t", "theta_ref", "theta_m", "gauge")
 Trace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-class TraceError(ValueError):
+class TraceError(InputError):
     """A trace file that cannot be read, with the reason."""
 
 

@@ -1,1 +1,8 @@
-"""TODO"""
+"""Runs of a scenario (DESIGN §5): the SIL loop (``hil sim``), the processes of a HIL run
+(``hil run``) and the merge of their records into one per-tick trace, the evaluation into
+``metrics.json`` with the metrics the expectations bound, the plots and ``report.html``, the run
+folder, and the pipelines that tie them together.
+
+May import controller, emulator, protocol, rig.link (the delay line the SIL shares with the
+gateway), rig.records and rig.scenario; not the CLI.
+"""

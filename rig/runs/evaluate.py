@@ -1,22 +1,29 @@
-"""A complete SIL run of a scenario: the run, its comparison run, metrics, plots and report."""
+"""The ``metrics.json`` body of a run (DESIGN §5): the metrics of its trace (rig.runs.metrics), the
+named figures its expectations bound, their verdicts; for a HIL run also the timing of the rig
+clock, the link and the controller, and the bus figures, read from the processes' records.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from rig.runs import folder as runfolder
+from emulator.drive import ENABLED
+from protocol.frames import bits_on_wire
+from protocol.timing import TS_S
+from rig.records import buslog, jsondoc
+from rig.runs import merge
 from rig.runs import metrics as M
-from rig.runs import report
-from rig.runs.sil import SimResult, simulate
+from rig.runs.orchestrator import RunState
+from rig.runs.sil import SimResult
 from rig.scenario import Scenario
 
 
-def evaluate(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[str, Any]:
-    """metrics.json body of one SIL result: metrics, timing, summary figures, expectations."""
+def evaluate_sil(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[str, Any]:
+    """metrics.json body of one SIL result: metrics, timing, summary figures, the expectations
+    of ``mode`` (``hil``: judge a SIL run as the bus run would be)."""
     body = M.compute(result.trace, result.locks, result.events, scenario, result.cfg,
                      result.restarts)
     steps = result.step_us
@@ -26,46 +33,93 @@ def evaluate(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[s
                       "realtime_factor": result.realtime_factor}
     figures = M.summary(body)
     figures["sim.realtime_factor"] = result.realtime_factor
+    return _judge(body, scenario, figures, mode)
+
+
+def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunState
+                 ) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
+    """metrics.json body of a HIL run folder (whatever was recorded, even when cut short) and the
+    merged trace (None when nothing was recorded)."""
+    console = jsondoc.read(folder / "console.json")
+    t0 = state.t0_wall
+    base = {"scenario": scenario.name, "mode": "hil", "description": scenario.description,
+            "duration_s": scenario.duration_s, "cut_short": state.cut_short}
+    if t0 is None or not (folder / "truth.csv").exists():
+        return {**base, "passed": False, "cut_short": True, "moves": [], "events": [],
+                "estimates": {}, "timing": {}, "bus": {}, "expectations": []}, None
+    acks = [e for e in console.get("log", []) if e.get("kind") == "fault"]
+    delays = [(a["effective_wall_s"] - t0, a["value"]) for a in acks
+              if a.get("fault") == "delay" and a.get("effective_wall_s")]
+    files = [trace for trace, _ in state.controller_files]
+    trace = merge.merge(folder, cfg, files, t0, scenario.duration_s, delays)
+    index = {int(k): i for i, k in enumerate(trace["tick"])}
+    locks, restarts = ([ev for tr, sm in state.controller_files
+                        for ev in merge.controller_events(sm, tr, index, kind)]
+                       for kind in ("lock_events", "restart_events"))
+    events = [{"at_s": e.at_s, "kind": e.kind, "value": e.value} for e in scenario.events
+              if e.kind != "controller_restart"] + state.restarts
+    body = {**base, **M.compute(trace, locks, events, scenario, cfg, restarts)}
+    body["timing"] = _timing(folder, trace)
+    body["bus"] = _bus(folder, state, scenario.duration_s, cfg["bus"]["bitrate"])
+    body["link"] = jsondoc.read(folder / "gateway.json").get("release_error", {})
+    body["faults"] = acks
+    figures = M.summary(body)
+    figures["bus.lost_frames"] = body["bus"].get("lost_frames")
+    figures["timing.late_ticks"] = body["timing"].get("late_ticks")
+    return _judge(body, scenario, figures, "hil", complete=not state.cut_short), trace
+
+
+def _judge(body: dict[str, Any], scenario: Scenario, figures: dict[str, Any], mode: str,
+           complete: bool = True) -> dict[str, Any]:
+    """Add the summary figures, the expectations of ``mode`` and the verdict to ``body``."""
     body["summary"] = figures
     body["expectations"] = M.check(scenario.expectations, figures, mode)
-    body["passed"] = all(x["ok"] for x in body["expectations"])
+    body["passed"] = complete and all(x["ok"] for x in body["expectations"])
     return body
 
 
-def run(scenario: Scenario, base_cfg: dict[str, Any], root: Path = runfolder.RUNS,
-        progress: Callable[[str, float], None] | None = None,
-        compare: bool = True) -> tuple[dict[str, Any], Path]:
-    """Run ``scenario`` (and its [compare] variant) in SIL, write the run folder."""
-    cfg = scenario.config(base_cfg)
-    main = simulate(cfg, scenario, (lambda f: progress("run", f)) if progress else None)
-    body = {"mode": "sil", "description": scenario.description, **evaluate(main, scenario)}
-    other = None
-    if compare and scenario.compare:
-        other = simulate(scenario.config(base_cfg, scenario.compare), scenario,
-                         (lambda f: progress("comparison", f)) if progress else None)
-        o = evaluate(other, scenario)
-        body["comparison"] = {"label": _label(scenario.compare), "overrides": scenario.compare,
-                              "summary": o["summary"], "moves": o["moves"],
-                              "estimates": o["estimates"], "passed": o["passed"]}
-    folder = runfolder.new_folder(scenario.name, "sil", root)
-    runfolder.write_trace(folder / "trace.csv", main.trace)
-    if other is not None:
-        runfolder.write_trace(folder / "trace-comparison.csv", other.trace)
-    label = _label(scenario.compare)
-    deltas = (cfg["sentinel"]["omega"]["delta"], cfg["sentinel"]["tau"]["delta"])
-    other_trace = other.trace if other is not None else None
-    images = [report.plot_tip(folder / "tip.png", main.trace, other_trace, label,
-                              body["outages"]),
-              report.plot_estimates(folder / "estimates.png", main.trace),
-              report.plot_sentinels(folder / "sentinels.png", main.trace, deltas)]
-    adaptation = report.plot_adaptation(folder / "adaptation.png", main.trace, other_trace,
-                                        label, report.adaptation_windows(main.events,
-                                                                         body["moves"]))
-    images += [adaptation] if adaptation else []
-    runfolder.write_metrics(folder / "metrics.json", body)
-    report.write_html(folder / "report.html", body, images)
-    return body, folder
+def _timing(folder: Path, trace: dict[str, np.ndarray]) -> dict[str, Any]:
+    lateness = jsondoc.read(folder / "emulator.json").get("lateness", {})
+    steps = trace["controller_step_us"][~np.isnan(trace["controller_step_us"])]
+    gateway = jsondoc.read(folder / "gateway.json")
+    release = gateway.get("release_error", {}).get("all", {})
+    answer = gateway.get("answer_lag", {})
+    return {"tick_lateness_p50_us": lateness.get("p50_us"),
+            "tick_lateness_p99_us": lateness.get("p99_us"),
+            "tick_lateness_max_us": lateness.get("max_us"),
+            "late_ticks": lateness.get("late_ticks"),
+            "controller_step_p99_us": float(np.percentile(steps, 99)) if steps.size else None,
+            "loop_latency_p99_ms": (release.get("p99_us") or 0.0) / 1000 if release else None,
+            "controller_answer_p50_ms": _ms(answer.get("p50_us")),
+            "controller_answer_p99_ms": _ms(answer.get("p99_us")),
+            **_set_point_figures(trace)}
 
 
-def _label(overrides: dict[str, Any]) -> str:
-    return ", ".join(f"{k} = {v}" for k, v in overrides.items()) or "none"
+def _ms(us: float | None) -> float | None:
+    return None if us is None else us / 1000
+
+
+def _set_point_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """How faithful the link was: the share of enabled ticks whose applied set point was the one
+    due then (so it had the link's round trip), and the p99 / max of its lateness [ms]."""
+    enabled = (trace["drive_state"] == ENABLED) & np.isfinite(trace["set_point_late_s"])
+    if not enabled.any():
+        return {"set_point_on_time_pct": None, "set_point_late_p99_ms": None,
+                "set_point_late_max_ms": None}
+    late = trace["set_point_late_s"][enabled]
+    return {"set_point_on_time_pct": float(np.mean(late < TS_S / 2) * 100),
+            "set_point_late_p99_ms": float(np.percentile(late, 99) * 1000),
+            "set_point_late_max_ms": float(late.max() * 1000)}
+
+
+def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict[str, Any]:
+    emulator = jsondoc.read(folder / "emulator.json")
+    controllers = [jsondoc.read(sm) for _, sm in state.controller_files]
+    t0 = state.t0_wall or 0.0
+    frames = buslog.count_frames(folder / "bus.log", t0, t0 + duration_s)
+    bad = emulator.get("dropped", 0) + sum(
+        sum(v for k, v in c.get("received", {}).items() if k not in ("ok", "lost"))
+        for c in controllers)
+    lost = emulator.get("lost_frames", 0) + sum(c.get("lost_frames", 0) for c in controllers)
+    load = frames * bits_on_wire(8) / max(duration_s, 1e-9) / bitrate * 100
+    return {"frames": frames, "bad_frames": bad, "lost_frames": lost, "load_pct": load}

@@ -1,15 +1,10 @@
-"""Run folders ``runs/<scenario>-<timestamp>/``: trace CSV, metrics.json, plots, report.html."""
+"""Run folders ``runs/<scenario>-<timestamp>/`` (``-sil-`` for SIL runs): what a run writes there
+is listed in DESIGN §5 and written by rig.runs.pipeline in the formats of rig.records."""
 
 from __future__ import annotations
 
-import csv
-import json
-import math
 import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 RUNS = Path("runs")
 
@@ -25,33 +20,3 @@ def new_folder(scenario: str, mode: str, root: Path = RUNS) -> Path:
         n += 1
     folder.mkdir(parents=True)
     return folder
-
-
-def write_trace(path: Path, trace: dict[str, np.ndarray]) -> Path:
-    """One row per tick, columns in the trace's order."""
-    names = list(trace)
-    data = np.column_stack([trace[n] for n in names])
-    with path.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(names)
-        for row in data:
-            writer.writerow([f"{v:.9g}" for v in row])
-    return path
-
-
-def write_metrics(path: Path, metrics: dict[str, Any]) -> Path:
-    path.write_text(json.dumps(_clean(metrics), indent=1))
-    return path
-
-
-def _clean(obj: Any) -> Any:
-    """JSON-safe: numpy scalars to floats, inf/nan to null."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj

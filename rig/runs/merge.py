@@ -8,53 +8,42 @@ the console's t = 0. The true round trip is forward + return delay + one tick of
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from emulator.plant import PlantParams
 from protocol.frames import TICK_STAMP_MODULO
 from protocol.timing import TS_S
+from rig.records import tickcsv
 
-CONTROLLER_COLUMNS = {
-    "reference_rad": "reference_rad", "theta_m_ref_sent_rad": "theta_m_ref_rad",
-    "tip_estimate_rad": "tip_estimate_rad", "omega_hat": "omega_hat", "k_hat": "k_hat",
-    "tau_hat": "tau_hat", "mu_hat": "mu_hat", "omega_ratio": "omega_ratio",
-    "tau_ratio": "tau_ratio", "omega_locked": "omega_locked", "tau_locked": "tau_locked",
-    "identifying": "identifying", "controller_step_us": "step_us",
-}
-
-
-def read_csv(path: Path) -> dict[str, np.ndarray]:
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
-    if len(rows) < 2:
-        return {name: np.zeros(0) for name in (rows[0] if rows else [])}
-    data = np.array(rows[1:], dtype=float)
-    return {name: data[:, i] for i, name in enumerate(rows[0])}
+TRUTH_COLUMNS = ("theta_m_ref_applied_rad", "theta_m_rad", "theta_t_rad", "gauge_true_nm",
+                 "gauge_meas_nm", "encoder_rad", "payload_kg", "drive_state")
+"""Trace columns taken from the emulator's ground truth (emulator.truth.TruthRow)."""
+CONTROLLER_COLUMNS = {name: name for name in (
+    "reference_rad", "theta_m_ref_sent_rad", "tip_estimate_rad", "omega_hat", "k_hat", "tau_hat",
+    "mu_hat", "omega_ratio", "tau_ratio", "omega_locked", "tau_locked", "identifying")}
+CONTROLLER_COLUMNS["controller_step_us"] = "step_us"
+"""Trace column -> column of a controller's steps (controller.node.StepRow)."""
 
 
 def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wall: float,
           duration_s: float, delay_changes: list[tuple[float, float]]) -> dict[str, np.ndarray]:
     """Per-tick trace over [0, duration] of scenario time; delay_changes: (t_s, forward s)."""
-    truth = read_csv(folder / "truth.csv")
+    truth = tickcsv.read(folder / "truth.csv")
     t = truth["wall_s"] - t0_wall
     keep = (t >= 0) & (t <= duration_s)
     ticks = truth["tick"][keep].astype(int)
     out = {"t_s": t[keep], "tick": ticks.astype(float),
-           "theta_m_ref_applied_rad": truth["theta_m_ref_rad"][keep],
-           "theta_m_rad": truth["theta_m_rad"][keep], "theta_t_rad": truth["theta_t_rad"][keep],
-           "gauge_true_nm": truth["gauge_true_nm"][keep],
-           "gauge_meas_nm": truth["gauge_meas_nm"][keep], "encoder_rad": truth["encoder_rad"][keep],
-           "payload_kg": truth["payload_kg"][keep], "drive_state": truth["drive_state"][keep],
+           **{name: truth[name][keep] for name in TRUTH_COLUMNS},
            "set_point_late_s": _set_point_lateness(ticks, truth.get("cmd_due_tick"), keep)}
     index = {int(k): i for i, k in enumerate(ticks)}
     for name in CONTROLLER_COLUMNS:
         out[name] = np.full(len(ticks), np.nan)
     for path in controller_files:
-        rows = read_csv(path)
+        rows = tickcsv.read(path)
         if not rows or len(rows.get("tick", [])) == 0:
             continue
         where = [(index[int(k)], j) for j, k in enumerate(rows["tick"]) if int(k) in index]
@@ -64,10 +53,10 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
         for name, column in CONTROLLER_COLUMNS.items():
             out[name][dst] = rows[column][src]
     _fill_forward(out, ("reference_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat"))
-    p = cfg["plant"]
-    out["omega_truth"] = np.sqrt(p["stiffness_nm_per_rad"] / (out["payload_kg"] * p["length_m"]**2))
-    out["k_truth"] = np.full(len(ticks), p["stiffness_nm_per_rad"])
-    out["mu_truth"] = np.full(len(ticks), cfg["drive"]["mu_s"])
+    p = PlantParams.from_config(cfg)
+    out["omega_truth"] = p.omega_at(out["payload_kg"])
+    out["k_truth"] = np.full(len(ticks), p.stiffness_nm_per_rad)
+    out["mu_truth"] = np.full(len(ticks), p.mu_s)
     out["tau_truth"] = _round_trip(out["t_s"], cfg, delay_changes)
     return out
 
@@ -129,7 +118,7 @@ def controller_events(summary: Path, trace: Path, index_of_tick: dict[int, int],
     killed before it wrote its summary leaves them in its trace: they are read from there."""
     if not trace.exists():
         return []
-    rows = read_csv(trace)
+    rows = tickcsv.read(trace)
     try:
         events = json.loads(summary.read_text()).get(kind, [])
     except (OSError, ValueError):

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from emulator.drive import ENABLED, FAULT
 from protocol.timing import TS_S
 from rig.scenario import Scenario
 
@@ -24,28 +25,6 @@ STEADY_WINDOW_S = 1.0
 WINDOW_EVENTS = ("payload", "delay", "link_cut", "controller_restart")
 ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
 COMPANION = {"omega": "k", "tau": "mu"}  # locked together with the main estimate
-METRICS = {
-    "omega.lock_after_onset_s": "first omega lock, s after the motor onset of its move",
-    "omega.lock_error_pct": "|error| of the first omega lock [%]",
-    "tau.lock_after_onset_s": "first tau lock, s after the motor onset of its move",
-    "tau.lock_error_pct": "|error| of the first tau lock [%] (round trip)",
-    "moves.overshoot_pct_max": "largest overshoot of the tuned moves [%] (see _tuned_moves)",
-    "moves.settling_excess_s_max": "largest (settling time - true delay) of the tuned moves",
-    "events.move_settling_s_max": "largest settling time of the first move after each event",
-    "events.ripple_growth_max": "largest growth of the tip ripple between an event and the next"
-                                " move (late / early peak-to-peak; <= 1: not growing)",
-    "moves.steady_state_error_rad_max": "largest |mean tip error| over 1 s, 10 s after a move",
-    "moves.final_ripple_rad_max": "largest tip peak-to-peak over the last 2 s of a rest",
-    "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
-    "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
-    "events.relock_tau_error_pct_max": "largest |tau error| at relock [%]",
-    "outage.faulted": "1 when the drive faulted (watchdog) during every link/controller outage",
-    "outage.recovered_after_s_max": "latest return to ENABLED after an outage and its fault [s]",
-    "outage.hold_motion_rad_max": "largest motor motion while the drive held after an outage",
-    "sim.realtime_factor": "simulated time / wall time",
-    "bus.lost_frames": "frames lost on the bus (HIL only)",
-    "timing.late_ticks": "late rig ticks (HIL only)",
-}
 
 
 def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float]]:
@@ -173,7 +152,6 @@ def _events(events: list[dict], estimates: dict[str, list], moves: list[dict],
 
 
 OUTAGES = ("link_cut", "controller_restart")
-ENABLED_STATE, FAULT_STATE = 1, 2
 
 
 def outages(trace: dict[str, np.ndarray], events: list[dict]) -> list[dict[str, Any]]:
@@ -183,9 +161,9 @@ def outages(trace: dict[str, np.ndarray], events: list[dict]) -> list[dict[str, 
     for ev in (e for e in events if e["kind"] in OUTAGES):
         end = ev["at_s"] + ev["value"]
         window = (t >= ev["at_s"]) & (t <= end + 2.0)
-        faulted = np.nonzero(window & (state == FAULT_STATE))[0]
+        faulted = np.nonzero(window & (state == FAULT))[0]
         since = float(t[faulted[0]]) if faulted.size else end
-        back = np.nonzero((t >= max(end, since)) & (state == ENABLED_STATE))[0]
+        back = np.nonzero((t >= max(end, since)) & (state == ENABLED))[0]
         motion = float(np.ptp(theta[faulted])) if faulted.size else None
         out.append({**ev, "end_s": end, "faulted": bool(faulted.size),
                     "fault_at_s": float(t[faulted[0]]) if faulted.size else None,
@@ -196,7 +174,7 @@ def outages(trace: dict[str, np.ndarray], events: list[dict]) -> list[dict[str, 
 
 
 def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
-    """The named figures of METRICS that this run provides."""
+    """The named figures of rig.scenario.METRICS that this run provides."""
     moves, est, events = metrics["moves"], metrics["estimates"], metrics["events"]
     out: dict[str, float | None] = {}
     for name in ("omega", "tau"):

@@ -1,14 +1,12 @@
-"""``hil run``: a scenario over the real bus and link, every process separate (DESIGN §5).
-
-Starts the gateway (which records the rig bus to ``bus.log``), the emulator (with its Zenoh
-fault listener), the controller (console site, through the ``zenoh`` interface) and the scripted
-console, restarts the controller on a ``controller_restart`` event, stops everything (also on
-Ctrl-C, keeping what was recorded) and writes the run folder with the same metrics as ``hil sim``.
+"""The processes of a HIL run (``hil run``, DESIGN §5), each separate: the gateway (which records
+the rig bus to ``bus.log``), the emulator (with its Zenoh fault listener), the controller
+(console site, through the ``zenoh`` interface) and the scripted console. The orchestrator
+restarts the controller on a ``controller_restart`` event and stops everything at the end (also
+on Ctrl-C); what the processes recorded stays in the run folder (rig.runs.pipeline evaluates it).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -19,9 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocol.link import LinkKeys, session_config, split_endpoints
-from protocol.security import LinkSecurity
-from rig.console.faults import wait_alive
+from protocol.link import LinkKeys
+from protocol.sessions import client_session, wait_alive
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
@@ -46,6 +43,13 @@ class RunState:
     t0_wall: float | None = None
     cut_short: bool = False
 
+    def as_json(self) -> dict[str, Any]:
+        """The ``run.json`` of the run folder."""
+        return {"t0_wall_s": self.t0_wall, "cut_short": self.cut_short,
+                "restarts": self.restarts,
+                "exit_codes": {f"{c.name}-{i}": c.popen.returncode
+                               for i, c in enumerate(self.children)}}
+
 
 class Orchestrator:
     """Runs one scenario; ``run()`` returns the RunState once every process has stopped."""
@@ -67,14 +71,10 @@ class Orchestrator:
         self._stop.set()
 
     def run(self) -> RunState:
-        import zenoh
-
         self._start_rig()
         session = None
         try:
-            session = zenoh.open(session_config(
-                split_endpoints(self.cfg["link"]["endpoint"]), listen=False,
-                connect_timeout_s=START_TIMEOUT_S, security=LinkSecurity.from_config(self.cfg)))
+            session = client_session(self.cfg, "hil run", START_TIMEOUT_S)
             if self._ready(session):
                 self._play(session)
         finally:
@@ -159,11 +159,3 @@ class Orchestrator:
                 except subprocess.TimeoutExpired:
                     child.popen.kill()
                     child.popen.wait()
-
-
-def write_state(path: Path, state: RunState) -> None:
-    path.write_text(json.dumps({"t0_wall_s": state.t0_wall, "cut_short": state.cut_short,
-                                "restarts": state.restarts,
-                                "exit_codes": {f"{c.name}-{i}": c.popen.returncode
-                                               for i, c in enumerate(state.children)}},
-                               indent=1))

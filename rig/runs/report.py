@@ -109,6 +109,20 @@ def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: 
     return _save(fig, path)
 
 
+def write_report(folder: Path, body: dict[str, Any], trace: Trace, cfg: dict[str, Any],
+                 other: Trace | None = None, other_label: str = "") -> Path:
+    """The figures of a run (SIL or HIL) and the report.html that embeds them; ``other`` is the
+    comparison run's trace, drawn beside it."""
+    deltas = (cfg["sentinel"]["omega"]["delta"], cfg["sentinel"]["tau"]["delta"])
+    images = [plot_tip(folder / "tip.png", trace, other, other_label, body.get("outages", [])),
+              plot_estimates(folder / "estimates.png", trace),
+              plot_sentinels(folder / "sentinels.png", trace, deltas)]
+    adaptation = plot_adaptation(folder / "adaptation.png", trace, other, other_label,
+                                 adaptation_windows(body["events"], body["moves"]))
+    images += [adaptation] if adaptation else []
+    return write_html(folder / "report.html", body, images)
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -21,8 +21,11 @@ import numpy as np
 
 from controller.core import ControllerCore
 from emulator.drive import FAULT, Drive, SetPointQueue
+from emulator.faults import apply_plant_fault
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
+from protocol.errors import ScenarioError
+from protocol.faults import EVENTS
 from protocol.timing import TS_S
 from rig.link.delayline import DelayLine
 from rig.scenario import Event, Scenario
@@ -112,9 +115,11 @@ class _Rig:
 def simulate(cfg: dict[str, Any], scenario: Scenario,
              progress: Callable[[float], None] | None = None) -> SimResult:
     """Run ``scenario`` with configuration ``cfg`` (scenario overrides already applied)."""
-    unsupported = [e.kind for e in scenario.events if e.kind not in SIL_EVENTS]
-    if unsupported:
-        raise ValueError(f"scenario {scenario.name}: events {unsupported} need the bus (hil run)")
+    for i, event in enumerate(scenario.events):
+        if event.kind not in SIL_EVENTS:
+            raise ScenarioError(f"scenario {scenario.name}", f"events[{i}].kind", event.kind,
+                                "needs the bus: use hil run (hil sim models "
+                                + ", ".join(SIL_EVENTS) + ")")
     rig = _Rig(cfg)
     core = ControllerCore.from_config(cfg)
     link = cfg["link"]
@@ -168,24 +173,23 @@ def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:
     data = np.array(rows, dtype=float).reshape(-1, len(RECORDED))
     out = {name: data[:, i] for i, name in enumerate(RECORDED)}
     p = rig.params
-    out["omega_truth"] = np.sqrt(p.stiffness_nm_per_rad / (out["payload_kg"] * p.length_m**2))
+    out["omega_truth"] = p.omega_at(out["payload_kg"])
     out["k_truth"] = np.full(len(data), p.stiffness_nm_per_rad)
     out["mu_truth"] = np.full(len(data), p.mu_s)
     return out
 
 
 def _apply(event: Event, k: int, rig: _Rig, forward: DelayLine, back: DelayLine) -> dict:
-    if event.kind == "payload":
-        rig.plant.set_payload(event.value)
-    elif event.kind == "delay":
+    """Apply a scenario event at tick ``k``: a plant or sensor fault as the emulator does, a
+    delay jump or a cut on the SIL's delay lines (in ticks)."""
+    name = EVENTS[event.kind].name
+    if name == "delay":
         forward.delay = round(event.value / TS_S) + 1
-    elif event.kind == "gauge_offset":
-        rig.gauge.offset_nm = event.value
-    elif event.kind == "gauge_drift":
-        rig.gauge.drift_nm_per_s = event.value
-    elif event.kind == "link_cut":
+    elif name == "link-cut":
         forward.cut(k, round(event.value / TS_S))
         back.cut(k, round(event.value / TS_S))
+    else:
+        apply_plant_fault(rig.plant, rig.gauge, name, event.value)
     return {"at_s": k * TS_S, "kind": event.kind, "value": event.value}
 
 

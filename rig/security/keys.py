@@ -16,6 +16,8 @@ import secrets
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from protocol.errors import InputError
+
 CA_CERT, CA_KEY = "ca.pem", "ca-key.pem"
 SERVER_NAME = "gateway"
 DICTIONARY = "passwords.txt"
@@ -24,8 +26,12 @@ DEFAULT_NAMES = ("console", "monitor")
 DEFAULT_HOSTS = ("localhost", "127.0.0.1", "::1")
 
 
-class KeysError(ValueError):
-    """Bad input to ``generate``; the message is one line naming the value and the rule."""
+class KeysError(InputError):
+    """Bad input to ``generate``, or a file it cannot write; one line naming the value and the
+    rule (``keys: --days: 0: must be in [1, 36500]``)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(f"keys: {message}")
 
 
 @dataclass
@@ -191,6 +197,13 @@ def generate(out: Path, names: list[str] = list(DEFAULT_NAMES),  # noqa: B006 - 
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise KeysError(f"--out: {out}: {err.strerror}") from None
+    try:
+        return _write_all(out, names, hosts, days)
+    except OSError as err:
+        raise KeysError(f"{err.filename or out}: {err.strerror}") from None
+
+
+def _write_all(out: Path, names: list[str], hosts: list[str], days: int) -> KeySet:
     ca_cert, ca_key = _load_or_make_ca(out, days)
     keys = KeySet(out, out / CA_CERT, out / f"{SERVER_NAME}.pem", out / f"{SERVER_NAME}-key.pem",
                   out / DICTIONARY)

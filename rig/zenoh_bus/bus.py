@@ -26,18 +26,11 @@ from typing import Any
 
 import can
 
-from protocol.link import (
-    ENDPOINT_ENV,
-    LinkKeys,
-    SequenceTracker,
-    decode_batch,
-    direct_callback,
-    encode_batch,
-    session_config,
-    split_endpoints,
-)
-from protocol.security import LinkSecurity, SecurityError
-from rig.errors import ConfigError
+from protocol.endpoints import ENDPOINT_ENV, split_endpoints
+from protocol.errors import ConfigError, LinkError
+from protocol.link import LinkKeys, SequenceTracker, decode_batch, encode_batch
+from protocol.security import LinkSecurity
+from protocol.sessions import direct_callback, session_config
 
 CONFIG_ENV = "HIL_CONFIG"
 SIDES = ("console", "rig")
@@ -102,7 +95,7 @@ class ZenohBus(can.BusABC):
                 security = LinkSecurity.from_config(cfg, self.endpoints)
             if security is not None:
                 self.endpoints = security.endpoints(self.endpoints)
-        except SecurityError as err:
+        except ConfigError as err:
             raise can.CanInitializationError(f"zenoh: {err}") from None
         self.security = security
         if channel is None:
@@ -162,7 +155,7 @@ class ZenohBus(can.BusABC):
         try:
             return zenoh.open(session_config(self.endpoints, listen, connect_timeout_s,
                                              security=self.security))
-        except SecurityError as err:
+        except ConfigError as err:
             raise can.CanInitializationError(f"zenoh: {err}") from None
         except zenoh.ZError as err:
             what = "cannot listen on" if listen else "no rig gateway reachable at"
@@ -251,3 +244,14 @@ class ZenohBus(can.BusABC):
                 msg.channel = self.keys.channel
                 self._rx.put(msg)
                 self.frames_received += 1
+
+
+def open_link_bus(cfg: dict[str, Any]) -> ZenohBus:
+    """The rig's bus over the link for a validated hil.toml (endpoint, rig name, connect timeout,
+    security); raises LinkError when the gateway cannot be reached."""
+    try:
+        return ZenohBus(channel=f"hil/{cfg['rig']['name']}", endpoint=cfg["link"]["endpoint"],
+                        connect_timeout_s=cfg["link"]["connect_timeout_s"],
+                        security=LinkSecurity.from_config(cfg))
+    except can.CanInitializationError as err:
+        raise LinkError(str(err)) from None

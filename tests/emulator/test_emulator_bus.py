@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 
 import numpy as np
@@ -11,17 +10,12 @@ import pytest
 from protocol.bus import open_bus
 from protocol.frames import FrameChecker, message
 from rig import config
+from rig.records import tickcsv
 from tests.buspeer import BusPeer
 from tests.conftest import REALTIME_RETRY, start_hil, stop, wait_for_frame
 
 SENSOR_FRAMES = ("SYNC", "ENCODER", "GAUGE")
 pytestmark = [pytest.mark.timeout(120), REALTIME_RETRY]
-
-
-def read_truth(path) -> dict[str, np.ndarray]:
-    with open(path) as fh:
-        rows = list(csv.DictReader(fh))
-    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
 
 
 def test_sensor_frames_at_500_hz_with_valid_e2e(port, test_bus, tmp_path):
@@ -71,7 +65,7 @@ def run_step(port, tmp_path, payload_kg: float, step_tick: int = 100,
     finally:
         stop(proc)
         test_bus.shutdown()
-    return read_truth(trace)
+    return tickcsv.read(trace)
 
 
 def oscillation_frequency(t: np.ndarray, x: np.ndarray) -> float:
@@ -86,7 +80,7 @@ def test_step_follows_motor_model_and_link_rings_at_omega(fresh_port, tmp_path):
     omegas = {}
     for payload in (0.05, 0.10):
         tr = run_step(fresh_port(), tmp_path, payload)
-        step_at = np.argmax(tr["theta_m_ref_rad"] > 0.25)
+        step_at = np.argmax(tr["theta_m_ref_applied_rad"] > 0.25)
         t = tr["t_s"][step_at:] - tr["t_s"][step_at]
         theta_m = tr["theta_m_rad"][step_at:]
         mu = 0.03
@@ -131,7 +125,7 @@ def test_watchdog_faults_and_holds_until_explicit_reset(port, test_bus, tmp_path
         peer.run_for(3.0)
     finally:
         stop(proc)
-    tr = read_truth(trace)
+    tr = tickcsv.read(trace)
     tick = tr["tick"].astype(int)
     last_cmd = max(k for k in peer.sent_cmds if k - phases[0] < 400)
     fault_rows = np.where(tr["drive_state"] == 2)[0]
@@ -204,9 +198,10 @@ def test_bad_frames_are_dropped_and_counted_and_the_cycle_holds(port, test_bus, 
     print(counts)
     for verdict in ("repeated", "bad_crc", "wrong_length", "unknown_id", "out_of_range"):
         assert counts.get(verdict) == 5, (verdict, counts)
-    tr = read_truth(trace)
+    tr = tickcsv.read(trace)
     assert np.all(np.diff(tr["tick"]) == 1)
-    assert np.max(tr["theta_m_ref_rad"]) <= 0.1 + 1e-9, "a dropped set point must never apply"
+    assert np.max(tr["theta_m_ref_applied_rad"]) <= 0.1 + 1e-9, \
+        "a dropped set point must never apply"
     sync_times = [rx.timestamp for rx in peer.received if rx.frame.arbitration_id == 0x80]
     rate = (len(sync_times) - 1) / (sync_times[-1] - sync_times[0])
     assert abs(rate / 500 - 1) < 0.05

@@ -4,16 +4,18 @@ import threading
 
 import numpy as np
 
-from emulator.node import EmulatorNode, Fault
+from emulator.faults import Fault
+from emulator.node import EmulatorNode
 from protocol.bus import open_bus
 from protocol.frames import FrameChecker
 from rig import config
 
 
-def test_node_on_virtual_bus_serves_ticks_and_applies_faults(tmp_path):
+def test_node_on_virtual_bus_serves_ticks_and_applies_faults():
     cfg = config.load(overrides=["bus.interface=virtual", "bus.channel=test-virtual"])
     node_bus, peer = open_bus(cfg["bus"]), open_bus(cfg["bus"])
-    node = EmulatorNode(cfg, node_bus, trace_path=tmp_path / "truth.csv")
+    rows = []
+    node = EmulatorNode(cfg, node_bus, rows.append)
     applied = []
     node.on_fault = lambda fault, t: applied.append((fault.kind, t))
     node.inject(Fault("payload", 0.1))
@@ -39,6 +41,8 @@ def test_node_on_virtual_bus_serves_ticks_and_applies_faults(tmp_path):
     assert node.plant.params.payload_kg == 0.1
     ticks = [c.signals["Tick"] for c in frames if c.name == "SYNC"]
     assert np.all(np.diff(ticks) == 1)
+    assert [row.tick for row in rows] == list(range(500)), "one ground-truth row a tick"
+    assert rows[0].payload_kg == 0.1 and rows[-1].payload_kg == 0.1
 
 
 def test_commands_are_judged_by_arrival_whatever_the_wall_clock_slew(monkeypatch):

@@ -8,15 +8,15 @@ its expectations (mode "hil"), and agree with the same scenario in SIL within st
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from protocol.bus import bus_from_env
 from rig import config, scenario
-from rig.runs import evaluate as simrun
+from rig.runs.pipeline import run_sil
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
@@ -33,12 +33,12 @@ AGREE_SETTLING_REL = 0.1
 
 
 def bus_overrides(port: int) -> list[str]:
-    spec = os.environ.get("HIL_BUS")
-    if not spec:
-        return ["--set", f"bus.port={port}"]
-    interface, _, channel = spec.partition(":")
-    out = ["--set", f"bus.interface={interface}"]
-    return out + (["--set", f"bus.channel={channel}"] if channel else [])
+    """``--set`` items of the bus: ``$HIL_BUS`` (protocol.bus.bus_from_env), else udp_multicast
+    on the test's own port."""
+    base = config.load(REPO / "hil.toml")["bus"]
+    bus = bus_from_env({**base, "port": port})
+    return [arg for key in ("interface", "channel", "port")
+            for arg in ("--set", f"bus.{key}={bus[key]}")]
 
 
 def run_hil(name: str, port: int, runs: Path) -> tuple[int, dict]:
@@ -60,7 +60,7 @@ def test_scenario_over_bus_and_link(name, port, tmp_path):
     scen = scenario.load(name)
     if any(e.kind == "controller_restart" for e in scen.events):
         return  # a process kill has no SIL counterpart
-    sil, _ = simrun.run(scen, config.load(REPO / "hil.toml"), tmp_path / "sil", compare=False)
+    sil, _ = run_sil(scen, config.load(REPO / "hil.toml"), tmp_path / "sil", compare=False)
     for est, tol in (("omega", AGREE_OMEGA_PCT), ("tau", AGREE_TAU_PCT)):
         if sil["estimates"][est] and hil["estimates"][est]:
             a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]

@@ -1,4 +1,4 @@
-"""Link payload format, key expressions, fault routing and the receiver's sequence tracker."""
+"""Link payload format, key expressions and the receiver's sequence tracker."""
 
 import can
 import pytest
@@ -10,7 +10,6 @@ from protocol.link import (
     SequenceTracker,
     decode_batch,
     encode_batch,
-    fault_target,
 )
 
 
@@ -88,16 +87,6 @@ def test_tracker_counts_duplicates_and_follows_a_restarted_sender():
     assert tr.push(99, 99, 0.0) == [] and tr.stats.late == 1
     assert tr.push(0, "new", 0.0) == ["new"] and tr.stats.restarts == 1
     assert tr.push(1, "next", 0.0) == ["next"]
-
-
-def test_faults_go_to_the_process_that_owns_them():
-    assert fault_target("delay") == "gateway"
-    assert fault_target("link-cut") == "gateway"
-    assert fault_target("payload") == "emulator"
-    assert fault_target("corrupt", 0x181) == "emulator"   # ENCODER, sent by the emulator
-    assert fault_target("corrupt", 0x101) == "gateway"    # DRIVE_CMD, carried by the gateway
-    with pytest.raises(ValueError):
-        fault_target("melt")
 
 
 def test_fault_command_and_ack_round_trip():

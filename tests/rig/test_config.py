@@ -5,8 +5,8 @@ import sys
 
 import pytest
 
+from protocol.errors import ConfigError
 from rig import config
-from rig.errors import ConfigError
 
 
 def test_defaults_load_and_every_rule_has_a_default():
@@ -16,7 +16,9 @@ def test_defaults_load_and_every_rule_has_a_default():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("plant.payload_kg=-1", "hil.toml: plant.payload_kg = -1: must be > 0"),
+    ("plant.payload_kg=-1", "hil.toml: plant.payload_kg = -1: must be in [0.001, 10]"),
+    ("plant.payload_kg=inf", "hil.toml: plant.payload_kg = inf: must be a finite number"),
+    ("plant.length_m=nan", "hil.toml: plant.length_m = nan: must be a finite number"),
     ("bus.interface=can", 'hil.toml: bus.interface = "can": must be one of'),
     ("bus.port=80", "hil.toml: bus.port = 80: must be in [1024, 65535]"),
     ("link.loss=1.5", "hil.toml: link.loss = 1.5: must be in [0, 1]"),
@@ -45,7 +47,7 @@ def test_cli_prints_one_line_and_exits_2():
                            "--set", "plant.payload_kg=-1"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "error: hil.toml: plant.payload_kg = -1: must be > 0"
+    assert proc.stderr.strip() == "error: hil.toml: plant.payload_kg = -1: must be in [0.001, 10]"
     assert "Traceback" not in proc.stderr
 
 

@@ -10,8 +10,8 @@ import numpy as np
 import pexpect
 import pytest
 
+from rig.records import tickcsv
 from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
-from tests.emulator.test_emulator_bus import read_truth
 
 pytestmark = [pytest.mark.timeout(180), REALTIME_RETRY]
 
@@ -69,9 +69,9 @@ def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(port, tmp_p
     assert "applied by the emulator" in screen and "applied by the gateway" in screen
     omega_row = next(line for line in screen.splitlines() if "ω̂" in line)
     assert "rad/s" in omega_row, omega_row
-    truth = read_truth(tmp_path / "truth.csv")
+    truth = tickcsv.read(tmp_path / "truth.csv")
     assert np.isclose(truth["payload_kg"][-1], 0.08)
-    ctl = read_truth(tmp_path / "ctl.csv")
+    ctl = tickcsv.read(tmp_path / "ctl.csv")
     assert np.isclose(ctl["reference_rad"][-1], 0.1)
     gateway = json.loads((tmp_path / "gateway.json").read_text())
     assert gateway["link"]["forward_delay_s"] == pytest.approx(0.56)

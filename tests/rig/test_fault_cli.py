@@ -8,8 +8,8 @@ import sys
 import pytest
 import zenoh
 
-from protocol.link import session_config
-from rig.console.faults import FaultValueError, parse_fault
+from protocol.faults import FaultValueError, parse_request
+from protocol.sessions import session_config
 from tests.conftest import REPO
 
 
@@ -26,14 +26,14 @@ def hil_fault(*args: str) -> subprocess.CompletedProcess:
     (("corrupt", "0x181", "5"), 5.0, 0x181),
 ])
 def test_values_parse_with_their_units(args, value, frame_id):
-    cmd = parse_fault(args[0], list(args[1:]))
-    assert (cmd.kind, cmd.value, cmd.frame_id) == (args[0], value, frame_id)
+    assert parse_request(args[0], list(args[1:])) == (value, frame_id)
 
 
 @pytest.mark.parametrize("args, message", [
     (("delay", "9"), "error: fault delay: delay_s = 9: must be in [0, 5]"),
     (("link-cut", "0"), "error: fault link-cut: cut_s = 0: must be in [0.001, 60]"),
-    (("payload", "-1"), "error: fault payload: payload_kg = -1: must be > 0"),
+    (("payload", "-1"), "error: fault payload: payload_kg = -1: must be in [0.001, 10]"),
+    (("payload", "inf"), "error: fault payload: payload_kg = inf: not a number"),
     (("loss", "lots"), "error: fault loss: loss = lots: not a number; must be in [0, 1]"),
     (("corrupt", "0x999", "5"), "error: fault corrupt: frame_id = 0x999: must be a DBC frame id"),
     (("corrupt", "0x181", "0"), "error: fault corrupt: count = 0: must be a whole number in"),
@@ -47,7 +47,7 @@ def test_bad_values_name_the_field_and_its_range_and_exit_2(args, message):
 
 def test_parse_rejects_a_wrong_unit():
     with pytest.raises(FaultValueError, match="delay_s = 0.8kg"):
-        parse_fault("delay", ["0.8kg"])
+        parse_request("delay", ["0.8kg"])
 
 
 def test_no_gateway_is_one_line_and_exit_1(port):

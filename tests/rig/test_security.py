@@ -19,10 +19,11 @@ import pytest
 import zenoh
 
 from protocol.frames import message
-from protocol.link import FaultCommand, LinkKeys, session_config
+from protocol.link import FaultCommand, LinkKeys
 from protocol.security import LinkSecurity
+from protocol.sessions import session_config, wait_alive
 from rig import config
-from rig.console.faults import FaultTimeout, send_fault, wait_alive
+from rig.console.faults import FaultTimeout, send_fault
 from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]

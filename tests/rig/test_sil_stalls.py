@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rig import config, scenario
-from rig.runs.evaluate import evaluate
+from rig.runs.evaluate import evaluate_sil
 from rig.runs.sil import HostStalls, simulate
 from tests.conftest import REPO
 
@@ -27,7 +27,7 @@ def nominal(extra: dict):
     scen = scenario.load("paper-nominal")
     cfg = scen.config(config.load(REPO / "hil.toml"), extra)
     result = simulate(cfg, scen)
-    return result, evaluate(result, scen, mode="hil")
+    return result, evaluate_sil(result, scen, mode="hil")
 
 
 def test_stalls_shorter_than_the_playout_lead_change_nothing() -> None:

@@ -7,7 +7,7 @@ import can
 import pytest
 
 from protocol.frames import FrameEncoder
-from rig.link.gateway import EchoTracker
+from rig.link.echo import EchoTracker
 from rig.link.rigclock import PHASE_WINDOW_S, TickClock
 
 TS = 0.002
@@ -100,7 +100,7 @@ def test_the_rig_clock_gives_the_tick_a_frame_landing_at_a_time_is_taken_at() ->
 
 
 def test_timing_samples_stay_bounded_and_live_lines_see_only_new_ones() -> None:
-    from rig.link.gateway import RecentSamples, timing_stats_us
+    from rig.link.stats import RecentSamples, timing_stats_us
 
     samples = RecentSamples(cap=1000)
     for i in range(10_000):
@@ -131,19 +131,19 @@ def releases(line) -> list[tuple[float, int]]:
 
 
 def test_a_heartbeat_between_late_commands_does_not_hold_them_back() -> None:
-    from rig.link.gateway import RELEASE_AFTER_DEADLINE_S
+    from rig.link.downlink import RELEASE_AFTER_DEADLINE_S
 
     gw, bus, delay = gateway_at_rest()
     try:
         for tick in range(100):
-            gw.rig_clock.heard(tick, 10.0 + tick * TS + 50e-6, 0.0)
+            gw.rig_clock.heard(tick, 10.0 + tick * TS + 50e-6)
         enc = FrameEncoder()
         late = 0.020  # the controller answers 20 ms after each tick
         for tick in range(80, 90):
             now = 10.0 + tick * TS + late
-            gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=tick)], now)
+            gw.downlink.push([enc.encode("DRIVE_CMD", SyncTick=tick)], now)
             if tick == 84:
-                gw._push_forward([enc.encode("HEARTBEAT_CONTROLLER", NodeState=1)], now)
+                gw.downlink.push([enc.encode("HEARTBEAT_CONTROLLER", NodeState=1)], now)
         got = releases(gw.forward)
     finally:
         bus.shutdown()
@@ -214,12 +214,12 @@ def test_frames_leave_early_and_commands_are_restamped_only_when_the_rig_clock_i
     gw, bus, delay = gateway_at_rest()
     try:
         enc, checker = FrameEncoder(), FrameChecker()
-        gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=7)], 1.0)
+        gw.downlink.push([enc.encode("DRIVE_CMD", SyncTick=7)], 1.0)
         assert gw.forward.next_release() == pytest.approx(1.0 + delay), "no rig clock: not early"
         gw.forward.pop_released(10.0)
         for tick in range(100):
-            gw.rig_clock.heard(tick, 20.0 + tick * TS, 0.0)
-        gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=95)], 20.0 + 95 * TS + 0.003)
+            gw.rig_clock.heard(tick, 20.0 + tick * TS)
+        gw.downlink.push([enc.encode("DRIVE_CMD", SyncTick=95)], 20.0 + 95 * TS + 0.003)
         release = gw.forward.next_release()
         [(due, frame)] = gw.forward.pop_released(30.0)
         assert release == pytest.approx(due - gw.lead_s) and gw.lead_s > 0
@@ -227,8 +227,8 @@ def test_frames_leave_early_and_commands_are_restamped_only_when_the_rig_clock_i
         assert checked.verdict == "ok"
         assert checked.signals["SyncTick"] == 95 + round(delay / TS) + 1
         now = 20.0 + 96 * TS + 0.003
-        gw._push_forward([enc.encode("HEARTBEAT_CONTROLLER", NodeState=1)], now)
-        gw._push_forward([enc.encode("DRIVE_CMD", SyncTick=96)], now)
+        gw.downlink.push([enc.encode("HEARTBEAT_CONTROLLER", NodeState=1)], now)
+        gw.downlink.push([enc.encode("DRIVE_CMD", SyncTick=96)], now)
         releases = [gw.forward.next_release()]
         [(beat_due, _)] = gw.forward.pop_released(releases[0])
         assert releases[0] == pytest.approx(beat_due - gw.lead_s)

@@ -23,7 +23,8 @@ import pytest
 import zenoh
 
 from protocol.frames import FrameChecker, FrameEncoder, database, message
-from protocol.link import FaultCommand, LinkKeys, session_config
+from protocol.link import FaultCommand, LinkKeys
+from protocol.sessions import session_config
 from protocol.timing import TS_S
 from rig.console.faults import send_fault
 from tests.buspeer import Background
@@ -403,7 +404,7 @@ def test_a_late_command_is_applied_one_round_trip_after_the_tick_it_answers(port
     assert sent > 2000
     truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
     enabled = truth["drive_state"] == ENABLED
-    answered = np.round(truth["theta_m_ref_rad"] / ANSWER_RAD_PER_TICK).astype(int)
+    answered = np.round(truth["theta_m_ref_applied_rad"] / ANSWER_RAD_PER_TICK).astype(int)
     tick = truth["tick"].astype(int)
     taken = np.nonzero(enabled[1:] & enabled[:-1] & (np.diff(answered) != 0))[0] + 1
     lag = (tick[taken] - answered[taken]) % ANSWER_MODULO

@@ -1,0 +1,61 @@
+"""What every long-running rig process shares (emulator, gateway, controller, console, bench):
+real-time tuning of its scheduling, stopping on SIGINT / SIGTERM, timestamped log lines.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable
+
+PR_SET_TIMERSLACK = 29
+MCL_CURRENT, MCL_FUTURE = 1, 2
+
+
+def tune_for_realtime(priority: int = 0, all_threads: bool = False) -> list[str]:
+    """Lock memory, cut the timer slack and, when ``priority`` > 0, ask for SCHED_FIFO (for the
+    calling thread, or with ``all_threads`` for every thread of the process, e.g. the Zenoh
+    threads that feed it; threads and processes started later inherit it).
+
+    Locking matters on hosts that page out cold memory (e.g. DAMON pageout): a page fault on the
+    tick path stalls the clock for milliseconds. Returns what worked.
+    """
+    done = []
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            done.append("memory locked")
+        if libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+            done.append("timer slack 1 ns")
+    except OSError:
+        pass
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            done.append(f"SCHED_FIFO {priority}")
+        except (OSError, AttributeError):
+            return done
+        for tid in os.listdir("/proc/self/task") if all_threads else ():
+            try:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            except OSError:
+                pass  # a thread that has ended since
+    return done
+
+
+def stop_on_signals(stop: Callable[[], None]) -> None:
+    """Call ``stop()`` (which must be safe in a signal handler) on SIGINT and SIGTERM."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop())
+
+
+def log_line(text: str) -> None:
+    """One log line on stdout with the wall-clock time, written at once (threads may log at the
+    same time)."""
+    now = time.time()
+    sys.stdout.write(f"{time.strftime('%H:%M:%S', time.localtime(now))}."
+                     f"{int(now % 1 * 1000):03d} {text}\n")
+    sys.stdout.flush()

@@ -1,0 +1,69 @@
+"""A complete run of a scenario, in SIL (``hil sim``) or over the bus and link (``hil run``): the
+run, its evaluation, and the run folder with ``metrics.json``, ``trace.csv``, the plots and
+``report.html`` (DESIGN §5). Both write the same metrics, figures and report.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from rig.records import jsondoc
+from rig.records import trace as tracefile
+from rig.runs import folder as run_folder
+from rig.runs.evaluate import evaluate_hil, evaluate_sil
+from rig.runs.orchestrator import Orchestrator
+from rig.runs.report import write_report
+from rig.runs.sil import simulate
+from rig.scenario import Scenario
+
+
+def run_sil(scenario: Scenario, base_cfg: dict[str, Any], root: Path = run_folder.RUNS,
+            progress: Callable[[str, float], None] | None = None,
+            compare: bool = True) -> tuple[dict[str, Any], Path]:
+    """Run ``scenario`` (and its [compare] variant) in SIL; write and return its run folder."""
+    cfg = scenario.config(base_cfg)
+    main = simulate(cfg, scenario, (lambda f: progress("run", f)) if progress else None)
+    body = {"mode": "sil", "description": scenario.description, **evaluate_sil(main, scenario)}
+    other, label = None, _label(scenario.compare)
+    if compare and scenario.compare:
+        other = simulate(scenario.config(base_cfg, scenario.compare), scenario,
+                         (lambda f: progress("comparison", f)) if progress else None)
+        o = evaluate_sil(other, scenario)
+        body["comparison"] = {"label": label, "overrides": scenario.compare,
+                              "summary": o["summary"], "moves": o["moves"],
+                              "estimates": o["estimates"], "passed": o["passed"]}
+    folder = run_folder.new_folder(scenario.name, "sil", root)
+    tracefile.write(folder / "trace.csv", main.trace)
+    if other is not None:
+        tracefile.write(folder / "trace-comparison.csv", other.trace)
+    jsondoc.write(folder / "metrics.json", body)
+    write_report(folder, body, main.trace, cfg, other.trace if other else None, label)
+    return body, folder
+
+
+def run_hil(scenario: Scenario, base_cfg: dict[str, Any], config_path: str,
+            overrides: list[str], root: Path = run_folder.RUNS,
+            progress: Callable[[float], None] | None = None,
+            on_orchestrator: Callable[[Orchestrator], None] | None = None
+            ) -> tuple[dict[str, Any], Path]:
+    """Run ``scenario`` over the bus and link in real time; write and return its run folder
+    (what was recorded, also when the run was cut short)."""
+    cfg = scenario.config(base_cfg)
+    folder = run_folder.new_folder(scenario.name, "hil", root)
+    orchestrator = Orchestrator(cfg, scenario, folder, config_path, overrides, progress)
+    if on_orchestrator:
+        on_orchestrator(orchestrator)
+    state = orchestrator.run()
+    jsondoc.write(folder / "run.json", state.as_json())
+    body, trace = evaluate_hil(folder, cfg, scenario, state)
+    if trace is not None:
+        tracefile.write(folder / "trace.csv", trace)
+        write_report(folder, body, trace, cfg)
+    jsondoc.write(folder / "metrics.json", body)
+    return body, folder
+
+
+def _label(overrides: dict[str, Any]) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in overrides.items()) or "none"
