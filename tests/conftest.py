@@ -1,4 +1,5 @@
-"""Shared fixtures: a private udp_multicast port per test and real emulator processes."""
+"""Shared fixtures: a private udp_multicast port per test, the test's own bus node, the ``hil``
+processes of a test (tests.nodes), and the retry marker of the tests that measure real time."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -14,12 +16,9 @@ import pytest
 
 from protocol.bus import open_bus
 from rig import config
+from tests.nodes import Nodes
 
 REPO = Path(__file__).resolve().parents[1]
-# Tests that run real processes in real time: the VM host stalls every process for 10-300 ms a few
-# times a second (see hil bench clock), which now and then breaks a 2 ms loop for one attempt.
-# Such a test runs up to 3 times; one that fails 3 times in a row fails.
-REALTIME_RETRY = pytest.mark.flaky(reruns=2, reruns_delay=2)
 _ports = itertools.count(41000 + (os.getpid() % 400) * 20)
 
 
@@ -33,6 +32,24 @@ def port() -> int:
 def fresh_port():
     """A function returning another private port at each call."""
     return lambda: next(_ports)
+
+
+def realtime(reason: str) -> Callable[[Callable], Callable]:
+    """Marks a test that measures real time (marker ``realtime``) and runs it up to three times:
+    this VM's host stalls every process for 10-300 ms a few times a second (``hil bench clock``),
+    which now and then breaks a 2 ms loop for one attempt; ``reason`` says what a stall breaks.
+    A test that fails three times in a row fails."""
+    def mark(test: Callable) -> Callable:
+        return pytest.mark.flaky(reruns=2, reruns_delay=2)(pytest.mark.realtime(reason)(test))
+    return mark
+
+
+@pytest.fixture
+def nodes(port: int, tmp_path: Path):
+    """The test's ``hil`` processes (tests.nodes.Nodes), all stopped when it ends."""
+    started = Nodes(port, tmp_path, start_hil)
+    yield started
+    started.stop_all()
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ from typing import Any
 
 from protocol.bus import open_bus
 from protocol.endpoints import split_endpoints
-from protocol.errors import InputError, LinkError
+from protocol.errors import InputError
 from protocol.security import LinkSecurity
 from protocol.sessions import open_session
 from rig import config
@@ -79,14 +79,11 @@ def serve(cfg: dict[str, Any], args: argparse.Namespace, security: LinkSecurity,
     session = open_session(endpoints, listen=True, security=security, who="gateway")
     if refusals:
         refusals.watch(session)
+    bus = gateway = None
     try:
         bus = open_bus(cfg["bus"])
-    except LinkError:
-        session.close()
-        raise
-    gateway = Gateway(cfg, bus, session, log=log_line,
-                      on_second=None if args.quiet else LiveLine(), bus_log=args.bus_log)
-    try:
+        gateway = Gateway(cfg, bus, session, log=log_line,
+                          on_second=None if args.quiet else LiveLine(), bus_log=args.bus_log)
         gateway.declare()
         tuned = tune_for_realtime(cfg["gateway"]["realtime_priority"])
         stop_on_signals(gateway.stop)
@@ -99,8 +96,10 @@ def serve(cfg: dict[str, Any], args: argparse.Namespace, security: LinkSecurity,
         gateway.run(args.duration)
     finally:
         session.close()
-        bus.shutdown()
-        snapshot.update(gateway.snapshot())
+        if bus is not None:
+            bus.shutdown()
+        if gateway is not None:
+            snapshot.update(gateway.snapshot())
 
 
 def print_summary(snap: dict[str, Any]) -> None:

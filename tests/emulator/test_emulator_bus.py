@@ -7,17 +7,19 @@ import json
 import numpy as np
 import pytest
 
+from emulator.plant import PlantParams
 from protocol.bus import open_bus
 from protocol.frames import FrameChecker, message
 from rig import config
 from rig.records import tickcsv
 from tests.buspeer import BusPeer
-from tests.conftest import REALTIME_RETRY, start_hil, stop, wait_for_frame
+from tests.conftest import realtime, start_hil, stop, wait_for_frame
 
 SENSOR_FRAMES = ("SYNC", "ENCODER", "GAUGE")
-pytestmark = [pytest.mark.timeout(120), REALTIME_RETRY]
+pytestmark = pytest.mark.timeout(120)
 
 
+@realtime("frames are counted per second of wall time, within 5 %")
 def test_sensor_frames_at_500_hz_with_valid_e2e(port, test_bus, tmp_path):
     proc = start_hil("emulator", "--duration", "12", "--quiet", port=port, log=tmp_path / "log")
     try:
@@ -76,6 +78,7 @@ def oscillation_frequency(t: np.ndarray, x: np.ndarray) -> float:
     return np.pi * (len(crossings) - 1) / (crossings[-1] - crossings[0])
 
 
+@realtime("the test's peer answers each SYNC: a stall above watchdog_s faults the drive")
 def test_step_follows_motor_model_and_link_rings_at_omega(fresh_port, tmp_path):
     omegas = {}
     for payload in (0.05, 0.10):
@@ -94,12 +97,14 @@ def test_step_follows_motor_model_and_link_rings_at_omega(fresh_port, tmp_path):
         assert abs(rise - model_rise) < 0.1 * model_rise
         ring = t > 0.5
         omegas[payload] = oscillation_frequency(t[ring], tr["gauge_true_nm"][step_at:][ring])
-        truth = np.sqrt(1.66 / (payload * 0.5**2))
+        truth = PlantParams.from_config(config.load(
+            overrides=[f"plant.payload_kg={payload}"])).omega
         print(f"payload {payload} kg: omega {omegas[payload]:.4f} rad/s, truth {truth:.4f}")
         assert abs(omegas[payload] / truth - 1) < 0.01
     assert abs(omegas[0.05] / omegas[0.10] / np.sqrt(2) - 1) < 0.01
 
 
+@realtime("the peer's script is timed by the SYNCs it hears: a stall shifts its phases")
 def test_watchdog_faults_and_holds_until_explicit_reset(port, test_bus, tmp_path):
     trace = tmp_path / "truth.csv"
     proc = start_hil("emulator", "--duration", "14", "--quiet", "--trace", str(trace),
@@ -142,6 +147,7 @@ def test_watchdog_faults_and_holds_until_explicit_reset(port, test_bus, tmp_path
     assert abs(tr["theta_m_rad"][end][-1] - 0.4) < 0.01
 
 
+@realtime("the SYNC rate is measured on the wall clock, within 5 %")
 def test_bad_frames_are_dropped_and_counted_and_the_cycle_holds(port, test_bus, tmp_path):
     import can
 

@@ -43,7 +43,7 @@ def test_hil_sim_meets_the_scenario_expectations(name, tmp_path):
     if scenario.load(name).compare:
         assert metrics["comparison"]["summary"], "the [compare] run is reported beside it"
     # SIL is deterministic: the metrics equal the stored ones (regenerate them with
-    # `python -m tests.rig.golden` after a change that is meant to change behaviour)
+    # `python -m tests.rig.runs.golden` after a change that is meant to change behaviour)
     golden = json.loads((GOLDEN / f"{name}.json").read_text())
     assert stable(metrics) == golden
 

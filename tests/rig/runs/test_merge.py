@@ -1,4 +1,5 @@
-"""Events of a controller process that was killed before writing its summary (rig.runs.merge)."""
+"""Merging a HIL run's records (rig.runs.merge): events of a controller killed before it wrote its
+summary, the set points' lateness from the due stamps."""
 
 from __future__ import annotations
 
@@ -26,3 +27,16 @@ def test_locks_and_restarts_are_read_from_the_trace() -> None:
     assert lock["kind"] == "tau" and lock["tick"] == 105.0
     assert lock["value"] == pytest.approx(0.462) and lock["mu"] == pytest.approx(0.029)
     assert events_from_trace(rows, "restart_events") == [{"reason": "trace", "tick": 102.0}]
+
+
+TS = 0.002
+
+
+def test_set_point_lateness_is_read_from_the_due_stamps_across_the_16_bit_wrap() -> None:
+    from rig.runs.merge import _set_point_lateness
+
+    ticks = np.array([65540, 65541, 65542, 65543])
+    stamps = np.array([-1, 65541 & 0xFFFF, 65541 & 0xFFFF, (65543 - 3) & 0xFFFF])
+    got = _set_point_lateness(ticks, stamps, np.ones(4, dtype=bool))
+    assert np.isnan(got[0])
+    assert got[1:] == pytest.approx([0.0, TS, 3 * TS])

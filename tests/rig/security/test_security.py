@@ -24,9 +24,9 @@ from protocol.security import LinkSecurity
 from protocol.sessions import session_config, wait_alive
 from rig import config
 from rig.console.faults import FaultTimeout, send_fault
-from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
+from tests.conftest import REPO, start_hil, stop
 
-pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 HEARTBEAT_GATEWAY = message("HEARTBEAT_GATEWAY").frame_id
 PROBE_ID = 0x7AB           # not in the DBC: nothing else on the rig bus sends it

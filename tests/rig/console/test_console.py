@@ -11,9 +11,9 @@ import pexpect
 import pytest
 
 from rig.records import tickcsv
-from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
+from tests.conftest import REPO
 
-pytestmark = [pytest.mark.timeout(180), REALTIME_RETRY]
+pytestmark = pytest.mark.timeout(180)
 
 
 def pump(console: pexpect.spawn, seconds: float) -> None:
@@ -33,22 +33,16 @@ def wait_for_payload(console: pexpect.spawn, truth_csv, payload_kg: float,
     pytest.fail(f"the payload fault never reached the emulator within {timeout_s} s")
 
 
-def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(port, tmp_path):
-    link = ["--set", f"link.endpoint=tcp/127.0.0.1:{port}"]
-    procs = [start_hil("gateway", "--quiet", "--summary", str(tmp_path / "gateway.json"), *link,
-                       port=port, log=tmp_path / "gateway.log"),
-             start_hil("emulator", "--quiet", "--zenoh", "--trace", str(tmp_path / "truth.csv"),
-                       *link, port=port, log=tmp_path / "emulator.log")]
-    time.sleep(3)
-    procs.append(start_hil("controller", "--quiet", "--trace", str(tmp_path / "ctl.csv"), *link,
-                           port=port, log=tmp_path / "controller.log"))
+def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(nodes, tmp_path):
+    nodes.start("gateway", "--quiet", "--summary", str(tmp_path / "gateway.json"))
+    nodes.start("emulator", "--quiet", "--zenoh", "--trace", str(tmp_path / "truth.csv"))
+    nodes.start("controller", "--quiet", "--trace", str(tmp_path / "ctl.csv"))
     capture = tmp_path / "console-screen.txt"
+    console = pexpect.spawn(sys.executable, ["-m", "rig.cli.main", "console", "--capture",
+                                             str(capture), "--set", f"bus.port={nodes.port}",
+                                             "--set", f"link.endpoint={nodes.endpoint}"],
+                            cwd=str(REPO), dimensions=(50, 160), encoding="utf-8", timeout=30)
     try:
-        time.sleep(4)
-        console = pexpect.spawn(sys.executable, ["-m", "rig.cli.main", "console", "--capture",
-                                                 str(capture), "--set", f"bus.port={port}", *link],
-                                cwd=str(REPO), dimensions=(50, 160), encoding="utf-8",
-                                timeout=30)
         console.expect("controller telemetry")
         console.send("k")
         pump(console, 3)
@@ -59,8 +53,8 @@ def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(port, tmp_p
         console.send("q")
         console.expect(pexpect.EOF, timeout=20)
     finally:
-        for proc in reversed(procs):
-            stop(proc)
+        console.close(force=True)
+        nodes.stop_all()
     screen = capture.read_text()
     print(screen)
     assert "tip reference r = +0.100 rad" in screen

@@ -1,5 +1,5 @@
 """Regenerate the stored SIL metrics the scenario tests compare with (``python -m
- tests.rig.golden``).
+tests.rig.runs.golden``).
 
 Only after a change meant to change the SIL's behaviour (say which in the commit message)."""
 
@@ -11,7 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from tests.rig.test_sil_scenarios import GOLDEN, SIL_SCENARIOS, stable
+from tests.rig.runs.test_sil_scenarios import GOLDEN, SIL_SCENARIOS, stable
 
 if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:

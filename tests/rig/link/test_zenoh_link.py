@@ -15,7 +15,6 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import can
 import numpy as np
@@ -28,9 +27,10 @@ from protocol.sessions import session_config
 from protocol.timing import TS_S
 from rig.console.faults import send_fault
 from tests.buspeer import Background
-from tests.conftest import REALTIME_RETRY, REPO, start_hil, stop
+from tests.conftest import REPO, realtime
+from tests.nodes import Nodes, endpoint_of
 
-pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, REALTIME_RETRY]
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
 
 FORWARD_DELAY_S = 0.46  # hil.toml link.forward_delay_s
 RATE_HZ = 500
@@ -44,24 +44,13 @@ WATCHDOG = 1
 WATCHDOG_S = 0.2  # hil.toml timing.watchdog_s
 
 
-def endpoint_of(port: int) -> str:
-    """A Zenoh TCP endpoint private to the test owning udp ``port``."""
-    return f"tcp/127.0.0.1:{port - 20000}"
+def start_gateway(nodes: Nodes) -> subprocess.Popen:
+    return nodes.start("gateway", "--quiet", "--summary", str(nodes.tmp_path / "gateway.json"))
 
 
-def start_gateway(port: int, tmp_path: Path, *sets: str) -> subprocess.Popen:
-    args = ["gateway", "--quiet", "--summary", str(tmp_path / "gateway.json"),
-            "--set", f"link.endpoint={endpoint_of(port)}"]
-    for item in sets:
-        args += ["--set", item]
-    return start_hil(*args, port=port, log=tmp_path / "gateway.log")
-
-
-def start_emulator(port: int, tmp_path: Path, seconds: float) -> subprocess.Popen:
-    return start_hil("emulator", "--quiet", "--zenoh", "--duration", str(seconds),
-                     "--summary", str(tmp_path / "emulator.json"),
-                     "--set", f"link.endpoint={endpoint_of(port)}", port=port,
-                     log=tmp_path / "emulator.log")
+def start_emulator(nodes: Nodes, seconds: float) -> subprocess.Popen:
+    return nodes.start("emulator", "--quiet", "--zenoh", "--duration", str(seconds),
+                       "--summary", str(nodes.tmp_path / "emulator.json"))
 
 
 def console_bus(port: int) -> can.BusABC:
@@ -160,9 +149,10 @@ def rig_bus(port: int) -> can.BusABC:
     return can.Bus(interface="udp_multicast", channel="239.74.163.2", port=port, fd=False)
 
 
-def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(port, tmp_path):
+@realtime("delays are measured on the wall clock: a stall of the gateway above 0.5 s")
+def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(nodes, port, tmp_path):
     n = 30 * RATE_HZ
-    gateway = start_gateway(port, tmp_path)
+    gateway = start_gateway(nodes)
     listener = rig_bus(port)
     try:
         console = console_bus(port)
@@ -174,7 +164,7 @@ def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(port, tmp_
             rig.stop()
             console.shutdown()
     finally:
-        assert stop(gateway) == 0
+        assert nodes.stop(gateway) == 0
         listener.shutdown()
     got = rig.of(DRIVE_CMD)
     order = [cmd_index(f) for _, f in got]
@@ -195,9 +185,10 @@ def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(port, tmp_
     assert summary["counts"].get("returned", 0) < n / 10, "no DRIVE_CMD echo went up the link"
 
 
-def test_delay_jump_takes_effect_at_the_acked_moment(port, tmp_path):
+@realtime("the switch is timed against the ack's wall time to 1 ms")
+def test_delay_jump_takes_effect_at_the_acked_moment(nodes, port, tmp_path):
     n = 5 * RATE_HZ
-    gateway = start_gateway(port, tmp_path)
+    gateway = start_gateway(nodes)
     listener = rig_bus(port)
     try:
         console = console_bus(port)
@@ -213,7 +204,7 @@ def test_delay_jump_takes_effect_at_the_acked_moment(port, tmp_path):
             rig.stop()
             console.shutdown()
     finally:
-        assert stop(gateway) == 0
+        assert nodes.stop(gateway) == 0
         listener.shutdown()
     assert acks and acks[0]["by"] == "gateway" and acks[0]["kind"] == "delay"
     t_ack = acks[0]["t_effective"]
@@ -235,13 +226,15 @@ def test_delay_jump_takes_effect_at_the_acked_moment(port, tmp_path):
     assert "forward delay 0.46 -> 0.8 s" in (tmp_path / "gateway.log").read_text()
 
 
-def test_link_cut_trips_the_drive_watchdog_and_faults_reach_their_owners(port, tmp_path):
+@realtime("the watchdog fault is timed from the cut; the test re-arms after a stall's own fault, "
+          "four times at most")
+def test_link_cut_trips_the_drive_watchdog_and_faults_reach_their_owners(nodes, port, tmp_path):
     """The drive hears no DRIVE_CMD from one forward delay after the cut, for the cut's 0.3 s,
     so it faults WATCHDOG watchdog_s (0.2 s) later; DRIVE_STATUS brings that back via can/up.
     Host stalls above watchdog_s trip the watchdog on their own now and then: an attempt whose
     drive faulted before the cut's effect is re-armed (fault reset, enable) and repeated."""
-    emulator = start_emulator(port, tmp_path, 80)
-    gateway = start_gateway(port, tmp_path)
+    gateway = start_gateway(nodes)
+    emulator = start_emulator(nodes, 80)
     attempts = []
     try:
         console = console_bus(port)
@@ -272,8 +265,8 @@ def test_link_cut_trips_the_drive_watchdog_and_faults_reach_their_owners(port, t
             up.stop()
             console.shutdown()
     finally:
-        assert stop(gateway) == 0
-        assert stop(emulator) == 0
+        assert nodes.stop(gateway) == 0
+        assert nodes.stop(emulator) == 0
     print(f"\nattempts (fault seen after the cut [s], state before, fault code): {attempts}")
     delay_s, state_before, code = attempts[-1]
     assert state_before == ENABLED and code == WATCHDOG
@@ -324,9 +317,11 @@ def _arm(up: Collector, commander: Commander) -> None:
     time.sleep(0.3)
 
 
-def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(port, tmp_path):
-    emulator = start_emulator(port, tmp_path, 30)
-    gateway = start_gateway(port, tmp_path)
+@realtime("the log must hold 80 % of the SYNCs due in its span (500 Hz on the wall clock)")
+def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(nodes, port,
+                                                                             tmp_path):
+    gateway = start_gateway(nodes)
+    emulator = start_emulator(nodes, 30)
     log = tmp_path / "rig.log"
     env = {**os.environ, "HIL_LINK_ENDPOINT": endpoint_of(port)}
     try:
@@ -341,8 +336,8 @@ def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(po
         logger.send_signal(signal.SIGINT)
         out, _ = logger.communicate(timeout=20)
     finally:
-        assert stop(gateway) == 0
-        stop(emulator)
+        assert nodes.stop(gateway) == 0
+        nodes.stop(emulator)
     assert logger.returncode == 0, out
     assert "Connected to ZenohBus" in out
     frames = list(can.LogReader(log))
@@ -383,15 +378,17 @@ def answer_late_in_bursts(bus: can.BusABC, seconds: float, burst_ticks: int) -> 
     return sent
 
 
-def test_a_late_command_is_applied_one_round_trip_after_the_tick_it_answers(port, tmp_path):
+@realtime("95 % of the answers must reach the drive within their lead: a stall above 0.3 s")
+def test_a_late_command_is_applied_one_round_trip_after_the_tick_it_answers(nodes, port,
+                                                                           tmp_path):
     """link.release_from = stamp (the default): answers sent up to 50 ms late are still applied
     by the drive exactly forward delay + 1 tick after the tick they answer (timed from their
     arrival, they would be 0-25 ticks later than that). Which answer the drive applied is read
     from the set point it applied, so the gateway's restamping is checked, not trusted."""
     round_trip = round(FORWARD_DELAY_S / TS_S) + 1
-    gateway = start_gateway(port, tmp_path)
-    emulator = start_hil("emulator", "--quiet", "--duration", "14", "--trace",
-                         str(tmp_path / "truth.csv"), port=port, log=tmp_path / "emulator.log")
+    gateway = start_gateway(nodes)
+    emulator = nodes.start("emulator", "--quiet", "--duration", "14", "--trace",
+                           str(tmp_path / "truth.csv"), alive=False)
     try:
         console = console_bus(port)
         try:
@@ -399,8 +396,8 @@ def test_a_late_command_is_applied_one_round_trip_after_the_tick_it_answers(port
         finally:
             console.shutdown()
     finally:
-        assert stop(emulator) == 0
-        assert stop(gateway) == 0
+        assert nodes.stop(emulator) == 0
+        assert nodes.stop(gateway) == 0
     assert sent > 2000
     truth = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
     enabled = truth["drive_state"] == ENABLED

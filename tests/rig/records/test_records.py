@@ -1,0 +1,72 @@
+"""Record formats (rig.records): per-tick CSVs and bus logs read back whole, and what a process
+killed mid-write leaves still read."""
+
+from __future__ import annotations
+
+import can
+import numpy as np
+import pytest
+
+from emulator.truth import TruthRow
+from protocol.errors import InputError
+from protocol.frames import FrameEncoder
+from rig.records import buslog, jsondoc, tickcsv
+
+
+def test_a_tick_csv_reads_back_and_a_cut_last_row_is_left_out(tmp_path):
+    path = tmp_path / "truth.csv"
+    writer = tickcsv.TickCsvWriter(path, TruthRow._fields)
+    for k in range(3):
+        writer.write(TruthRow(k, k * 0.002, 1e9, 0.1, 0.1, 0.1, 0.0, 0.05, 0.1, 0.05, 1.0, 1, 0,
+                              k - 1))
+    writer.close()
+    rows = tickcsv.read(path)
+    assert list(rows) == list(TruthRow._fields)
+    assert rows["tick"].tolist() == [0, 1, 2] and rows["cmd_due_tick"].tolist() == [-1, 0, 1]
+    with path.open("a") as fh:
+        fh.write("3,0.006,1e9,0.1,")  # the emulator killed while it wrote
+    assert tickcsv.read(path)["tick"].tolist() == [0, 1, 2]
+
+
+def test_json_documents_are_strict_and_a_missing_one_reads_empty(tmp_path):
+    path = jsondoc.write(tmp_path / "m.json", {"a": np.float64(1.5), "b": [float("nan")],
+                                               "c": float("inf")})
+    assert jsondoc.read(path) == {"a": 1.5, "b": [None], "c": None}
+    assert jsondoc.read(tmp_path / "none.json") == {}
+    (tmp_path / "cut.json").write_text('{"a": 1')
+    assert jsondoc.read(tmp_path / "cut.json") == {}
+
+
+def write_log(path, n: int) -> list[can.Message]:
+    log, enc, sent = buslog.BusLog(path, "vcan0"), FrameEncoder(), []
+    for tick in range(n):
+        frame = enc.encode("SYNC", Tick=tick)
+        frame.timestamp = 1000.0 + tick * 0.002
+        log.on_message_received(frame) if tick % 2 else log.sent(frame, frame.timestamp)
+        sent.append(frame)
+    log.stop()
+    return sent
+
+
+def test_a_bus_log_reads_back_with_python_can_and_counts_a_time_window(tmp_path):
+    path = tmp_path / "bus.log"
+    sent = write_log(path, 10)
+    frames = list(buslog.frames(path))
+    assert [bytes(f.data) for f in frames] == [bytes(f.data) for f in sent]
+    assert [f.is_rx for f in frames] == [bool(k % 2) for k in range(10)]
+    assert buslog.count_frames(path, 1000.004, 1000.010) == 4
+    assert buslog.count_frames(tmp_path / "none.log", 0, 1e12) == 0
+
+
+def test_a_bus_log_cut_mid_line_keeps_its_whole_frames(tmp_path):
+    path = tmp_path / "bus.log"
+    write_log(path, 5)
+    with path.open("a") as fh:
+        fh.write("(1000.0100")
+    assert len(list(buslog.frames(path))) == 5
+
+
+@pytest.mark.parametrize("name", ["x.xyz", "x.mf4"])
+def test_a_bus_log_of_an_unknown_format_is_refused_in_one_line(tmp_path, name):
+    with pytest.raises(InputError, match="bus log .*x\\.(xyz|mf4): unknown format; use one of"):
+        buslog.BusLog(tmp_path / name, "vcan0")
