@@ -52,6 +52,7 @@ class SimResult:
     wall_s: float
     restarts: list[dict[str, Any]] = field(default_factory=list)
     cfg: dict[str, Any] = field(repr=False, default_factory=dict)
+    core: ControllerCore | None = field(repr=False, default=None)  # the controller at the end
 
     @property
     def realtime_factor(self) -> float:
@@ -113,15 +114,18 @@ class _Rig:
 
 
 def simulate(cfg: dict[str, Any], scenario: Scenario,
-             progress: Callable[[float], None] | None = None) -> SimResult:
-    """Run ``scenario`` with configuration ``cfg`` (scenario overrides already applied)."""
+             progress: Callable[[float], None] | None = None, inline_fit: bool = True,
+             on_tick: Callable[[int, ControllerCore], None] | None = None) -> SimResult:
+    """Run ``scenario`` with configuration ``cfg`` (scenario overrides already applied).
+    ``inline_fit=False`` leaves the delay fits to ``on_tick(k, core)``, which is called after
+    each tick's controller step (as the bus controller runs them beside its loop)."""
     for i, event in enumerate(scenario.events):
         if event.kind not in SIL_EVENTS:
             raise ScenarioError(f"scenario {scenario.name}", f"events[{i}].kind", event.kind,
                                 "needs the bus: use hil run (hil sim models "
                                 + ", ".join(SIL_EVENTS) + ")")
     rig = _Rig(cfg)
-    core = ControllerCore.from_config(cfg)
+    core = ControllerCore.from_config(cfg, inline_fit=inline_fit)
     link = cfg["link"]
     d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)
     forward: DelayLine[float] = DelayLine(d_fwd + 1)
@@ -151,6 +155,8 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
         else:
             u = core.coast()
         step_ns[k] = clock() - t0
+        if on_tick is not None:
+            on_tick(k, core)
         forward.push(k, u, lead=lead)
         if not stalls.holds(k):
             for due, set_point in forward.pop_released(k):
@@ -165,7 +171,8 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             progress(k / n)
     wall = time.perf_counter() - start
     return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
-                     step_ns / 1e3, wall, restarts=list(core.restart_events), cfg=cfg)
+                     step_ns / 1e3, wall, restarts=list(core.restart_events), cfg=cfg,
+                     core=core)
 
 
 def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:

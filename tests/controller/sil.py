@@ -1,31 +1,28 @@
-"""Offline closed loop for the controller tests: ControllerCore + the real plant and sensors.
+"""Closed-loop runs for the controller tests, on the project's one SIL loop (rig.runs.sil): the
+real plant, sensors, drive, delay line and ControllerCore, with rig.scenario scenarios built here.
 
-Timing as on the bus: the set point sent at tick k is applied by the drive over
-[k+1+d, k+2+d)·Ts, d = round(τ_link/Ts): one transport tick plus the link delay line, held (ZOH).
-The true round trip is therefore (1 + d)·Ts = 0.462 s for τ_link = 0.46 s; a ZOH-corrected fit
-(estimator.input_hold = "zoh": FOH-fitted delay minus Ts/2) should return exactly that, and the
-predictor then uses d* = round(τ̂/Ts) = 1 + d ticks. Sensors of tick k are read from the plant state
-at k·Ts (no return delay). The reference is a sequence of quintic moves over 0.4 s.
+Timing is the bus run's: the set point sent at tick k is applied by the drive at tick k + 1 + d,
+d = round(τ_link/Ts) (one transport tick plus the link delay), so the true round trip is
+(1 + d)·Ts = 0.462 s for τ_link = 0.46 s (the trace's ``tau_truth``); a ZOH-corrected fit
+(estimator.input_hold = "zoh") returns exactly that. Sensors of tick k are read from the plant
+state at k·Ts (hil.toml: no return delay). Moves are quintic over MOVE_S.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass
-from functools import cache
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from controller.core import ControllerCore
-from emulator.plant import FlexibleLinkPlant, PlantParams
-from emulator.sensors import Encoder, GaugeAmplifier
 from protocol.timing import TS_S as TS
 from rig import config
+from rig.runs.sil import simulate as sil_simulate
+from rig.scenario import Event, Move, Scenario
 
 MOVE_S = 0.4  # quintic duration [s]
 ROOT = Path(__file__).resolve().parents[2]
@@ -33,49 +30,36 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def load_cfg(**overrides: Any) -> dict[str, Any]:
     """hil.toml with ``section__key=value`` overrides (e.g. motor__coulomb_nm=0.0), validated."""
-    cfg = config.load(ROOT / "hil.toml")
-    for name, value in overrides.items():
-        node = cfg
-        *path, leaf = name.split("__")
-        for part in path:
-            node = node[part]
-        node[leaf] = value
-    config.validate(cfg)
-    return cfg
+    return config.load(ROOT / "hil.toml", [f"{name.replace('__', '.')}={_toml(value)}"
+                                           for name, value in overrides.items()])
 
 
-def quintic(s: float) -> float:
-    """Smooth 0 → 1 over s ∈ [0, 1] with zero velocity and acceleration at both ends."""
-    s = min(max(s, 0.0), 1.0)
-    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+def _toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f'"{value}"' if isinstance(value, str) else repr(value)
 
 
-@dataclass(frozen=True)
-class Scenario:
-    """Moves (start [s], target [rad]), plant and link changes (time [s], value), sensors."""
+def scenario(moves: Sequence[tuple[float, float]], t_end_s: float,
+             payload: Sequence[tuple[float, float]] = (),
+             delay: Sequence[tuple[float, float]] = (), **overrides: Any) -> Scenario:
+    """Quintic moves ((start [s], target [rad]), ...), payload changes ((t [s], kg), ...), forward
+    delay jumps ((t [s], s), ...) and hil.toml overrides (``section__key=value``)."""
+    events = sorted([Event(t, "payload", kg) for t, kg in payload]
+                    + [Event(t, "delay", s) for t, s in delay], key=lambda e: e.at_s)
+    return Scenario(name="controller-test", description="", duration_s=t_end_s,
+                    overrides={k.replace("__", "."): v for k, v in overrides.items()},
+                    compare={}, moves=tuple(Move(t, r, MOVE_S, "quintic") for t, r in moves),
+                    events=tuple(events))
 
-    moves: tuple[tuple[float, float], ...]
-    t_end_s: float
-    tau_link_s: float = 0.46
-    payload_changes: tuple[tuple[float, float], ...] = ()  # (t, payload [kg])
-    delay_changes: tuple[tuple[float, float], ...] = ()  # (t, τ_link [s])
-    gauge_offset_nm: float = 0.05
-    gauge_noise_nm: float = 1e-3
-    seed: int = 1
-    overrides: tuple[tuple[str, Any], ...] = ()  # hil.toml overrides, see load_cfg
 
-    def reference(self, t: float) -> float:
-        """Operator tip reference r(t) [rad]."""
-        r = 0.0
-        for t0, target in self.moves:
-            if t < t0:
-                break
-            r = r + (target - r) * quintic((t - t0) / MOVE_S)
-        return r
-
-    @property
-    def change_times(self) -> list[float]:
-        return sorted(t for t, _ in self.payload_changes + self.delay_changes)
+def variant(sc: Scenario, moves: int | None = None, t_end_s: float | None = None,
+            **overrides: Any) -> Scenario:
+    """``sc`` with its first ``moves`` moves, another duration and more hil.toml overrides."""
+    extra = {k.replace("__", "."): v for k, v in overrides.items()}
+    return replace(sc, moves=sc.moves if moves is None else sc.moves[:moves],
+                   duration_s=sc.duration_s if t_end_s is None else t_end_s,
+                   overrides={**sc.overrides, **extra})
 
 
 @dataclass
@@ -93,7 +77,7 @@ class Run:
     pe_rms: np.ndarray  # supervisor's filtered prediction-error rms [rad]
     armed: np.ndarray  # prediction-error detector armed
     identifying: np.ndarray  # supervisor identifying after this tick
-    omega_true: np.ndarray  # PlantParams.omega [rad/s]
+    omega_true: np.ndarray  # PlantParams.omega at the payload of the tick [rad/s]
     round_trip_s: np.ndarray  # (1 + d)·Ts [s]
     step_s: np.ndarray  # core.step durations [s] (timed runs only)
 
@@ -105,74 +89,49 @@ class Run:
 def simulate(cfg: dict[str, Any], sc: Scenario, timed: bool = False,
              inline_fit: bool = True, fit_latency_ticks: int | None = None,
              on_tick: Callable[[int, ControllerCore], None] | None = None) -> Run:
-    """Run the closed loop of the module docstring for ``sc.t_end_s`` seconds; with
-    ``inline_fit=False`` the due delay fits are run between two steps (same thread). With
-    ``fit_latency_ticks`` = L they go through ``take_fit_job`` / ``apply_fit_result`` as in the bus
-    process (controller.fitting): one job at a time, run and applied L ticks after it was taken
-    (so it must work on its snapshot while the live estimator moves on). ``on_tick(k, core)`` is
-    called after each step, before the fit handling."""
-    plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS)
-    enc = Encoder.from_config(cfg)
-    gauge = GaugeAmplifier(sc.gauge_offset_nm, 0.0, sc.gauge_noise_nm,
-                           cfg["gauge"]["saturation_nm"], sc.seed)
+    """Run ``sc`` on ``cfg`` (``sc``'s overrides applied) in the SIL loop. With
+    ``inline_fit=False`` the due delay fits run between two steps (same thread); with
+    ``fit_latency_ticks`` = L they go through ``take_fit_job`` / ``apply_fit_result`` as in the
+    bus process (controller.fitting): one job at a time, applied L ticks after it was taken (so
+    it works on its snapshot while the live estimator moves on). ``on_tick(k, core)`` is called
+    after each step, before the fit handling."""
     offload = fit_latency_ticks is not None
-    core = ControllerCore.from_config(cfg, TS, inline_fit=inline_fit and not offload)
-    job: tuple[int, Callable[[], Any]] | None = None  # (apply tick, fit job)
-    sup = core.supervisor
-    n = int(round(sc.t_end_s / TS))
-    line: deque[float] = deque([0.0] * (1 + round(sc.tau_link_s / TS)))
-    payloads = {Run.tick(t): kg for t, kg in sc.payload_changes}
-    delays = {Run.tick(t): tau for t, tau in sc.delay_changes}
-    rec = {key: np.empty(n) for key in ("r", "tip", "th", "u", "pe", "w", "rt", "dt")}
-    armed = np.zeros(n, dtype=bool)
-    ident = np.zeros(n, dtype=bool)
-    clock = time.perf_counter
-    for k in range(n):
-        if k in payloads:
-            plant.set_payload(payloads[k])
-        if k in delays:
-            _set_delay(line, delays[k])
-        r = sc.reference(k * TS)
-        th = enc.read(plant.theta_m)
-        g, _ = gauge.read(plant.gauge_torque)
-        t0 = clock() if timed else 0.0
-        u = core.step(r, th, g)
-        if timed:
-            rec["dt"][k] = clock() - t0
+    n = round(sc.duration_s / TS)
+    pe, armed = np.empty(n), np.zeros(n, dtype=bool)
+    job: list[tuple[int, Callable[[], Any]]] = []  # (apply tick, fit job)
+
+    def tick(k: int, core: ControllerCore) -> None:
+        sup = core.supervisor
         if on_tick is not None:
             on_tick(k, core)
         if offload:
-            if job is not None and k >= job[0]:
-                sup.apply_fit_result(job[1]())
-                job = None
-            if job is None and sup.wants_fit:
-                taken = sup.take_fit_job()
-                if taken is not None:
-                    job = (k + int(fit_latency_ticks or 0), taken)
-        elif sup.wants_fit:
+            if job and k >= job[0][0]:
+                sup.apply_fit_result(job.pop()[1]())
+            if not job and sup.wants_fit and (taken := sup.take_fit_job()) is not None:
+                job.append((k + int(fit_latency_ticks or 0), taken))
+        elif not inline_fit and sup.wants_fit:
             sup.run_fit()
-        line.append(u)
-        rec["r"][k], rec["tip"][k], rec["th"][k], rec["u"][k] = r, plant.theta_t, th, u
-        rec["pe"][k], armed[k], ident[k] = sup.pe_rms, sup.error_armed, sup.identifying
-        rec["w"][k], rec["rt"][k] = plant.params.omega, (len(line) - 1) * TS
-        plant.step(line.popleft())
-    return Run(sc, cfg, core, np.arange(n) * TS, rec["r"], rec["tip"], rec["th"], rec["u"],
-               rec["pe"], armed, ident, rec["w"], rec["rt"], rec["dt"] if timed else np.empty(0))
+        pe[k], armed[k] = sup.pe_rms, sup.error_armed
+
+    cfg = sc.config(cfg)
+    result = sil_simulate(cfg, sc, inline_fit=inline_fit and not offload, on_tick=tick)
+    tr = result.trace
+    assert result.core is not None
+    return Run(sc, cfg, result.core, tr["t_s"], tr["reference_rad"], tr["theta_t_rad"],
+               tr["encoder_rad"], tr["theta_m_ref_sent_rad"], pe, armed,
+               tr["identifying"].astype(bool), tr["omega_truth"], tr["tau_truth"],
+               result.step_us * 1e-6 if timed else np.empty(0))
 
 
-@cache
+_runs: dict[str, Run] = {}
+
+
 def cached_run(sc: Scenario) -> Run:
-    """simulate() with hil.toml plus ``sc.overrides``, memoised across the test modules."""
-    return simulate(load_cfg(**dict(sc.overrides)), sc)
-
-
-def _set_delay(line: deque[float], tau_link_s: float) -> None:
-    """Change the link delay: the drive holds the last set point over a lengthened gap."""
-    target = 1 + round(tau_link_s / TS)
-    while len(line) < target:
-        line.appendleft(line[0])
-    while len(line) > target:
-        line.popleft()
+    """simulate() with hil.toml and ``sc``'s overrides, memoised across the test modules."""
+    key = repr(sc)
+    if key not in _runs:
+        _runs[key] = simulate(load_cfg(), sc)
+    return _runs[key]
 
 
 def alternating(n: int, period_s: float = 12.0, amplitude: float = 0.5,
@@ -202,13 +161,14 @@ class MoveMetrics:
 def move_metrics(run: Run) -> list[MoveMetrics]:
     """Per-move figures; a window ends at the next move or at the next plant/link change."""
     moves = run.scenario.moves
-    bounds = [t for t, _ in moves[1:]] + run.scenario.change_times + [run.t[-1] + TS]
+    bounds = ([m.at_s for m in moves[1:]] + [e.at_s for e in run.scenario.events]
+              + [run.t[-1] + TS])
     out, prev = [], 0.0
-    for t0, target in moves:
-        k0 = run.tick(t0)
-        k1 = run.tick(min(t for t in bounds if t > t0))
-        out.append(_one_move(run, k0, k1, target - prev, target))
-        prev = target
+    for move in moves:
+        k0 = run.tick(move.at_s)
+        k1 = run.tick(min(t for t in bounds if t > move.at_s))
+        out.append(_one_move(run, k0, k1, move.to_rad - prev, move.to_rad))
+        prev = move.to_rad
     return out
 
 
@@ -257,14 +217,13 @@ def describe(run: Run) -> str:
     return "\n".join(lines)
 
 
-# Scenarios shared by test_supervisor.py and test_core.py: 0.5 rad moves 0 → 0.5 → 0 …, rests of
+# Scenarios shared by the supervisor and core tests: 0.5 rad moves 0 → 0.5 → 0 …, rests of
 # 11.6 s (≥ 10 s after each 0.4 s move), hil.toml plant (Coulomb friction on), χ = 0.05 N·m.
-NOMINAL = Scenario(alternating(5), 61.0)
-PAYLOAD = Scenario(alternating(5), 61.0, payload_changes=((20.0, 0.08),))  # 50 → 80 g at rest
-DELAY_MID_REST = Scenario(alternating(5), 61.0, delay_changes=((20.0, 0.56),))
-DELAY_BEFORE_MOVE = Scenario(alternating(5), 61.0, delay_changes=((24.8, 0.56),))
+NOMINAL = scenario(alternating(5), 61.0)
+PAYLOAD = scenario(alternating(5), 61.0, payload=((20.0, 0.08),))  # 50 → 80 g at rest
+DELAY_MID_REST = scenario(alternating(5), 61.0, delay=((20.0, 0.56),))
+DELAY_BEFORE_MOVE = scenario(alternating(5), 61.0, delay=((24.8, 0.56),))
 # moves 2 s apart (rests < supervisor.rest_s: no maneuver restart), payload change between two
-CONTINUOUS = Scenario(
-    ((1.0, 0.5),) + tuple((13.0 + 2.0 * i, 0.5 * (i % 2)) for i in range(9)), 41.0,
-    payload_changes=((18.5, 0.08),))
-FRICTIONLESS = (("motor__coulomb_nm", 0.0),)
+CONTINUOUS = scenario(((1.0, 0.5),) + tuple((13.0 + 2.0 * i, 0.5 * (i % 2)) for i in range(9)),
+                      41.0, payload=((18.5, 0.08),))
+FRICTIONLESS = {"motor__coulomb_nm": 0.0}

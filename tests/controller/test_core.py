@@ -9,7 +9,6 @@ contribution is measured against it (run with -s to see the figures).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from tests.controller.sil import (
     load_cfg,
     move_metrics,
     simulate,
+    variant,
 )
 
 REQUIRED = {
@@ -33,8 +33,8 @@ REQUIRED = {
 }
 
 
-def tip_errors(offset_nm: float, overrides: tuple = ()) -> np.ndarray:
-    run = cached_run(replace(NOMINAL, gauge_offset_nm=offset_nm, overrides=overrides))
+def tip_errors(offset_nm: float, overrides: dict | None = None) -> np.ndarray:
+    run = cached_run(variant(NOMINAL, gauge__offset_nm=offset_nm, **(overrides or {})))
     return np.array([m.tip_error_10s for m in move_metrics(run)])
 
 
@@ -97,7 +97,7 @@ def test_gauge_offset_does_not_change_the_tip_frictionless() -> None:
 def test_gauge_offset_with_friction_changes_only_the_stick_slip_jitter() -> None:
     e0, e5 = tip_errors(0.0), tip_errors(0.5)
     other_seed = np.array([m.tip_error_10s for m in move_metrics(
-        cached_run(replace(NOMINAL, gauge_offset_nm=0.0, seed=2)))])
+        cached_run(variant(NOMINAL, gauge__offset_nm=0.0, gauge__seed=2)))])
     print(f"\nfriction: tip error chi=0 minus chi=0.5 N·m [mrad]: {np.round(1e3 * (e0 - e5), 3)}; "
           f"chi=0, noise seed 1 minus seed 2: {np.round(1e3 * (e0 - other_seed), 3)}")
     # stick-slip makes the rest jitter (2–8 mrad peak-to-peak) depend on every detail: an offset
@@ -105,23 +105,35 @@ def test_gauge_offset_with_friction_changes_only_the_stick_slip_jitter() -> None
     assert np.all(np.abs(e0 - e5) <= 5e-3)
 
 
-def test_per_tick_cost() -> None:
-    run = simulate(load_cfg(), replace(NOMINAL, moves=NOMINAL.moves[:2], t_end_s=25.0),
-                   timed=True)
-    us = 1e6 * run.step_s[1:]
-    ident = run.identifying[1:] | run.identifying[:-1]
-    idle, busy = us[~ident], us[ident]
+def test_delay_fits_run_on_one_tick_in_fit_every_ticks() -> None:
+    """What bounds a step's cost: the O(N) exact-delay fit runs on one tick in
+    estimator.fit_every_ticks while identifying, never twice in a tick. The cost itself is a
+    benchmark's (benchmarks/estimators.py); here it is printed with -s."""
+    fit_ticks: list[int] = []
+    seen = [0]
+
+    def count_fits(k: int, core: ControllerCore) -> None:
+        n = len(core.supervisor.fit_durations_s)
+        if n > seen[0]:
+            assert n == seen[0] + 1, f"{n - seen[0]} fits at tick {k}"
+            fit_ticks.append(k)
+        seen[0] = n
+
+    run = simulate(load_cfg(), variant(NOMINAL, moves=2, t_end_s=25.0), timed=True,
+                   on_tick=count_fits)
+    every = run.cfg["estimator"]["fit_every_ticks"]
+    gaps = np.diff(fit_ticks)
+    assert len(fit_ticks) > 20 and gaps.min() >= every
+    assert set(fit_ticks) <= set(np.flatnonzero(run.identifying | np.roll(run.identifying, 1)))
+    us = 1e6 * run.step_s
     fits = 1e3 * np.array(run.core.supervisor.fit_durations_s)
-    print(f"\ncore.step idle: median {np.median(idle):.1f} us, p99 {np.percentile(idle, 99):.1f}"
-          f"; identifying: median {np.median(busy):.1f} us, p99 {np.percentile(busy, 99):.0f}"
-          f" us; last maneuver's delay fits: median {np.median(fits):.2f} ms, "
-          f"max {fits.max():.2f} ms ({fits.size})")
-    assert np.median(idle) <= 15.0
-    assert np.median(busy) <= 30.0  # fits run on one tick in fit_every_ticks
+    print(f"\ncore.step median {np.median(us):.1f} us, p99 {np.percentile(us, 99):.0f} us; "
+          f"{len(fit_ticks)} fits, at least {gaps.min()} ticks apart; last maneuver's fits: "
+          f"median {np.median(fits):.2f} ms, max {fits.max():.2f} ms")
 
 
 def test_delay_fits_may_run_between_steps() -> None:
-    sc = replace(NOMINAL, moves=NOMINAL.moves[:1], t_end_s=4.0)
+    sc = variant(NOMINAL, moves=1, t_end_s=4.0)
     inline = simulate(load_cfg(), sc)
     outside = simulate(load_cfg(), sc, inline_fit=False)
     a = {e["kind"]: e for e in inline.core.lock_events}
@@ -136,14 +148,14 @@ def test_offloaded_delay_fits_applied_late_still_lock_tau() -> None:
     """Fits through take_fit_job / apply_fit_result (the bus process's worker thread), each run
     and applied 3 ticks after it was taken, on its snapshot: τ still locks within 1 %."""
     latency = 3
-    sc = replace(NOMINAL, moves=NOMINAL.moves[:2], t_end_s=16.0)
+    sc = variant(NOMINAL, moves=2, t_end_s=16.0)
     run = simulate(load_cfg(), sc, fit_latency_ticks=latency)
     taus = [e for e in run.core.lock_events if e["kind"] == "tau"]
     assert len(taus) == 2
     for lock in taus:
         assert lock["value"] == pytest.approx(run.round_trip_s[lock["tick"]], rel=1e-2)
     assert run.core.supervisor.fit_durations_s  # results were applied
-    inline = simulate(load_cfg(), replace(sc, moves=sc.moves[:1], t_end_s=4.0))
+    inline = simulate(load_cfg(), variant(sc, moves=1, t_end_s=4.0))
     first = {e["kind"]: e for e in inline.core.lock_events}["tau"]
     assert abs(taus[0]["tick"] - first["tick"]) <= latency + 2 * inline.cfg["estimator"][
         "fit_every_ticks"]
@@ -166,7 +178,7 @@ def test_fit_results_of_a_finished_identification_are_dropped() -> None:
             held["dropped"] = (sup.fit_durations_s == durations
                                and core.telemetry() == pytest.approx(tel, nan_ok=True))
 
-    sc = replace(NOMINAL, moves=NOMINAL.moves[:2], t_end_s=16.0)
+    sc = variant(NOMINAL, moves=2, t_end_s=16.0)
     run = simulate(load_cfg(), sc, inline_fit=False, on_tick=on_tick)
     assert held.get("dropped") is True
     taus = [e for e in run.core.lock_events if e["kind"] == "tau"]

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import Any
 
 import pytest
 
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
-from tests.controller.sil import NOMINAL, load_cfg, simulate
+from tests.controller.sil import NOMINAL, load_cfg, simulate, variant
 
 WANTED_FIT = 10  # take the 10th wanted fit of the first maneuver (well after motion onset)
 
@@ -25,7 +24,7 @@ def first_maneuver_job() -> Any:
             if held["wanted"] == WANTED_FIT:
                 held["job"] = sup.take_fit_job()
 
-    simulate(load_cfg(), replace(NOMINAL, moves=NOMINAL.moves[:1], t_end_s=3.0),
+    simulate(load_cfg(), variant(NOMINAL, moves=1, t_end_s=3.0),
              inline_fit=False, on_tick=on_tick)
     return held["job"]
 
