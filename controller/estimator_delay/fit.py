@@ -1,0 +1,254 @@
+"""Output-error fit of θm/θm* = M_μ(s)·e^(−τs), M_μ = 1/(1+μs)², exact dead time (MATH.md §3).
+
+min Σ(θm − M_μ e^(−τs) θm*)² over the scored samples, θm* interpolated linearly (FOH, exact
+discretisation of M_μ): grid search over τ ∈ [0, τ_max) at μ = μ0 first, then bounded
+Levenberg–Marquardt, warm-started from the previous fit. A fit whose relative residual exceeds
+``max_rel_residual`` is rejected and re-gridded; the residual energy expected from the encoder
+(noise² per sample since the first moving one, e.g. LSB²/12) is discounted first, else quantisation
+alone rejects the fits at onset. With a ZOH actuator the fitted delay contains Ts/2, which is
+subtracted. From stored samples (MATH.md §9.5) the scored part gets a free offset and a free
+initial response of M_μ (its two modes, which decay within ~5μ), projected out, and the relative
+residual is taken against the part of θm those do not explain. Also the results every delay
+estimator returns (:class:`DelayEstimate`, :class:`FitOutcome`).
+Units: angles [rad], τ, μ, Ts and durations [s].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache, partial
+
+import numpy as np
+from scipy.signal import lfilter
+
+MU_BOUNDS_S = (0.002, 0.2)
+LM_MAX_ITERATIONS = 30
+LM_STEP_TOL = 1e-3  # stop when a step moves each parameter by < 0.1 % of its difference step
+
+
+@dataclass(frozen=True, slots=True)
+class DelayEstimate:
+    """tau: dead time [s]; mu: motor double-pole time constant [s]; valid gate."""
+
+    tau: float
+    mu: float
+    valid: bool
+
+
+INVALID = DelayEstimate(math.nan, math.nan, False)
+
+
+@dataclass(frozen=True, slots=True)
+class FitOutcome:
+    """One delay fit: the estimate, the warm start for the next fit (None: re-grid), the
+    relative residual (nan: none), the fit duration [s] and the relative residual of the
+    reference model (nan without one); ``excited`` False: no fit ran (before motor onset)."""
+
+    estimate: DelayEstimate
+    warm: tuple[float, float] | None
+    rel_residual: float
+    duration_s: float
+    reference_rel: float = math.nan
+    excited: bool = True
+
+
+NOT_EXCITED = FitOutcome(INVALID, None, math.nan, 0.0, excited=False)
+
+
+def _identity(outcome: FitOutcome) -> FitOutcome:
+    return outcome
+
+
+def ready_job(outcome: FitOutcome) -> Callable[[], FitOutcome]:
+    """A (picklable) fit job whose outcome is already known."""
+    return partial(_identity, outcome)
+
+
+def motor_foh_filter(mu: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact FOH (triangle-hold) discretisation of M(s) = 1/(1+μs)²: (b, a) in powers of z⁻¹."""
+    q = math.exp(-ts / mu)
+    c = 2.0 * mu / ts
+    b = np.array([1.0 - c + q + q * c, c * (1.0 - q * q) - 4.0 * q, q * (q + q * c + 1.0 - c)])
+    a = np.array([1.0, -2.0 * q, q * q])
+    return b, a
+
+
+def simulate_delayed_motor(u: np.ndarray, tau: float, mu: float, ts: float) -> np.ndarray:
+    """Response of M_μ e^(−τs) from rest to the FOH-interpolated samples u (u = 0 before t = 0)."""
+    n = len(u)
+    k = np.arange(n, dtype=float)
+    ud = np.interp(k - tau / ts, k, u, left=0.0)
+    b, a = motor_foh_filter(mu, ts)
+    return lfilter(b, a, ud)
+
+
+def grid_delay(u: np.ndarray, y: np.ndarray, mu: float, ts: float, tau_max: float) -> float:
+    """Best integer-sample delay τ = d·Ts < tau_max at fixed μ (least squares over shifts)."""
+    n = len(y)
+    y0 = lfilter(*motor_foh_filter(mu, ts), u)
+    shifts = max(1, min(n, math.ceil(tau_max / ts - 1e-9)))
+    cross = np.correlate(y, y0, mode="full")[n - 1 : n - 1 + shifts]
+    energy = np.cumsum(y0 * y0)[::-1][:shifts]
+    sse = float(y @ y) - 2.0 * cross + energy
+    return float(np.argmin(sse)) * ts
+
+
+@lru_cache(maxsize=8)  # an LM step evaluates several τ at the same μ
+def free_response_basis(n: int, mu: float, ts: float) -> np.ndarray:
+    """Orthonormal basis (n × 3) of an offset and the free response of M_μ (e^(−t/μ),
+    (t/μ)·e^(−t/μ), t = k·Ts): what a fit from stored samples leaves free at its first scored
+    sample, so that the motor state there (whatever the input was before) does not matter.
+    Read only (cached)."""
+    x = np.arange(n) * (ts / mu)
+    decay = np.exp(-x)
+    q, _r = np.linalg.qr(np.column_stack((np.ones(n), decay, x * decay)))
+    q.setflags(write=False)
+    return q
+
+
+def _project(q: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """x minus its part in the span of the orthonormal columns of q."""
+    return x - q @ (q.T @ x)
+
+
+def grid_delay_scored(
+    u: np.ndarray, y: np.ndarray, score_from: int, mu: float, ts: float, tau_max: float
+) -> float:
+    """As :func:`grid_delay`, scoring only y[score_from:] with the offset and free response of
+    :func:`free_response_basis` projected out; u is taken at rest (u = 0) before its first
+    sample."""
+    n = len(y)
+    shifts = max(1, math.ceil(tau_max / ts - 1e-9))
+    y0 = np.concatenate((np.zeros(shifts), lfilter(*motor_foh_filter(mu, ts), u)))
+    s = score_from + shifts  # index of the first scored sample in y0
+    ys = y[score_from:]
+    m = len(ys)
+    q = free_response_basis(m, mu, ts)
+    window = y0[s - shifts + 1 : n + shifts]
+
+    def cross(v: np.ndarray) -> np.ndarray:
+        """Σ_j v[j]·y0[s + j − d] for d = 0 … shifts−1."""
+        return np.correlate(window, v, mode="valid")[::-1]
+
+    c2 = np.concatenate(([0.0], np.cumsum(y0 * y0)))
+    lo = s - np.arange(shifts)
+    energy = c2[lo + m] - c2[lo]
+    sse = float(ys @ ys) - 2.0 * cross(ys) + energy
+    qy = q.T @ ys
+    for i in range(q.shape[1]):  # minus the part of (model − y) in the basis
+        sse -= (cross(q[:, i]) - qy[i]) ** 2
+    return float(np.argmin(sse)) * ts
+
+
+@dataclass(frozen=True, slots=True)
+class OeProblem:
+    """Everything one fit needs, copied out of the estimator (a fit job owns it alone)."""
+
+    u: np.ndarray  # θm* − θm*(0) [rad]
+    y: np.ndarray  # θm [rad] (− θm(0) at rest)
+    score_from: int  # first scored sample; 0 at rest (then nothing is projected out)
+    warm: tuple[float, float] | None
+    mu0: float
+    ts: float
+    tau_max: float
+    max_rel_residual: float
+    allowance: float  # residual energy expected from the encoder [rad²]
+    zoh: bool
+    reference: tuple[float, float] | None  # (τ, μ) [s] whose residual is reported too
+
+    def scored(self, p: np.ndarray) -> np.ndarray:
+        """Scored model response of (τ, μ) = p."""
+        return simulate_delayed_motor(self.u, p[0], p[1], self.ts)[self.score_from :]
+
+    def residual(self, p: np.ndarray) -> np.ndarray:
+        """Scored residual of (τ, μ) = p; from stored samples, with the offset and the free
+        response of M_μ projected out (:func:`free_response_basis`)."""
+        r = self.scored(p) - self.y[self.score_from :]
+        if not self.score_from:
+            return r
+        return _project(free_response_basis(len(r), float(p[1]), self.ts), r)
+
+    def signal_norm(self, mu: float) -> float:
+        """Norm of what the delay model has to explain: θm at rest; from stored samples, the
+        part of θm beyond the offset, the free response of M_μ and the encoder allowance (so a
+        model that explains nothing has a relative residual ≥ 1)."""
+        ys = self.y[self.score_from :]
+        if not self.score_from:
+            return math.sqrt(float(ys @ ys))
+        py = _project(free_response_basis(len(ys), mu, self.ts), ys)
+        return math.sqrt(max(float(py @ py) - self.allowance, 0.0))
+
+    def solve(self) -> FitOutcome:
+        """Warm-started bounded LM, re-gridded when the residual gate fails (MATH.md §3)."""
+        start = time.perf_counter()
+        p, rel = (None, math.inf)
+        if self.warm is not None:
+            p, rel = self.refine(self.warm)
+        if rel > self.max_rel_residual:
+            if self.score_from:
+                d = grid_delay_scored(self.u, self.y, self.score_from, self.mu0, self.ts,
+                                      self.tau_max)
+            else:
+                d = grid_delay(self.u, self.y, self.mu0, self.ts, self.tau_max)
+            p, rel = self.refine((d, self.mu0))
+        if rel > self.max_rel_residual:
+            est, warm = DelayEstimate(math.nan, math.nan, False), None
+        else:
+            tau = p[0] - 0.5 * self.ts if self.zoh else p[0]
+            est, warm = DelayEstimate(tau, p[1], True), p
+        ref_rel = math.nan
+        if self.reference is not None:
+            tau_ref = self.reference[0] + (0.5 * self.ts if self.zoh else 0.0)
+            r = self.residual(np.array([tau_ref, self.reference[1]]))
+            ref_rel = self._relative(float(r @ r), self.reference[1])
+        return FitOutcome(est, warm, rel, time.perf_counter() - start, ref_rel)
+
+    def _relative(self, cost: float, mu: float) -> float:
+        """Relative residual of a residual energy at μ [s], net of the encoder allowance."""
+        excess = max(cost - self.allowance, 0.0)
+        ynorm = self.signal_norm(mu)
+        return math.sqrt(excess) / ynorm if ynorm > 0.0 else math.inf
+
+    def refine(self, p0: tuple[float, float]) -> tuple[tuple[float, float], float]:
+        """Bounded Levenberg–Marquardt from p0; return ((τ, μ), relative residual net of the
+        allowance). Two parameters: central-difference Jacobian, 2×2 normal equations."""
+        lo = (0.0, MU_BOUNDS_S[0])
+        hi = (self.tau_max, MU_BOUNDS_S[1])
+        p = np.clip(np.asarray(p0, dtype=float), lo, hi)
+        r = self.residual(p)
+        cost = float(r @ r)
+        steps = np.array([0.05 * self.ts, 1e-4])
+        lam = 1e-3
+        for _ in range(LM_MAX_ITERATIONS):
+            jac = np.empty((len(r), 2))
+            for i in range(2):
+                dp = np.zeros(2)
+                dp[i] = steps[i]
+                hi_p, lo_p = np.clip(p + dp, lo, hi), np.clip(p - dp, lo, hi)
+                if self.score_from:  # the projection depends on μ
+                    diff = self.residual(hi_p) - self.residual(lo_p)
+                else:
+                    diff = self.scored(hi_p) - self.scored(lo_p)
+                jac[:, i] = diff / (hi_p[i] - lo_p[i])
+            a_mat, grad = jac.T @ jac, jac.T @ r
+            improved = False
+            for _ in range(8):
+                damped = a_mat + lam * np.diag(np.diag(a_mat) + 1e-30)
+                p_new = np.clip(p - np.linalg.solve(damped, grad), lo, hi)
+                r_new = self.residual(p_new)
+                cost_new = float(r_new @ r_new)
+                if cost_new < cost:
+                    improved = True
+                    lam = max(lam / 4.0, 1e-9)
+                    break
+                lam *= 8.0
+            if not improved:
+                break
+            step = np.abs(p_new - p) / steps
+            p, r, cost = p_new, r_new, cost_new
+            if step.max() < LM_STEP_TOL:
+                break
+        return (float(p[0]), float(p[1])), self._relative(cost, float(p[1]))
