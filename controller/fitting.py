@@ -30,8 +30,10 @@ def _timed(job: Any) -> tuple[Any, float]:
 
 
 def _warm_up() -> None:
-    """Import the fit's modules in the worker before the first job needs them."""
-    import controller.estimator_delay  # noqa: F401
+    """Import the fit's modules in the worker before the first job needs them: the fit problem
+    and the supervisor's job tagging."""
+    import controller.estimator_delay.fit  # noqa: F401
+    import controller.supervisor.tau  # noqa: F401
 
 
 def _executor(runner: str) -> Executor | None:

@@ -1,4 +1,4 @@
-"""Adaptive supervisor in closed loop with the real plant (MATH.md §3–§9; controller/supervisor.py).
+"""Adaptive supervisor in closed loop with the real plant (MATH.md §3–§9; controller/supervisor/).
 
 Truths: ω = PlantParams.omega (clamped-base sqrt(k/(m l²)), the payload in effect); τ = the round
 trip (1 + d)·Ts of the delay line including the transport tick, which is what the ZOH-corrected
@@ -10,13 +10,11 @@ the figures of every move.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from controller.supervisor import ErrorDetector
 from tests.controller.sil import (
     CONTINUOUS,
     DELAY_BEFORE_MOVE,
@@ -67,18 +65,7 @@ def assert_quiet_end(run: Run) -> None:
     assert final <= 1e-2 and final <= 1.5 * ptp(run, last_move + 3.0, last_move + 6.0) + 1e-3
 
 
-# ------------------------------------------------------------------------------ unit level
-
-
-def test_error_detector_removes_the_model_mode_and_the_offset() -> None:
-    w = 9.11
-    det = ErrorDetector(TS, w, 5.0, 1.0, 0.1)
-    t = np.arange(round(20.0 / TS)) * TS
-    ms = [det.update(0.13 * math.sin(w * x + 0.3) - 0.03) for x in t]
-    assert math.sqrt(ms[-1]) < 2e-4  # 0.13 rad at w* and −χ/k̂ are gone
-    det = ErrorDetector(TS, 11.52, 5.0, 1.0, 0.1)  # the plant at 9.11 while the model is 11.52
-    ms = [det.update(0.05 * math.sin(w * x)) for x in t]
-    assert math.sqrt(ms[-1]) > 0.02
+# ------------------------------------------------------------------------------ at rest
 
 
 def test_nothing_locks_or_restarts_at_rest() -> None:
@@ -213,14 +200,22 @@ def test_without_adaptation_nothing_is_retuned() -> None:
           f"{ptp(run, 49.0, 61.0):.3f} rad over the last")
 
 
-def test_paper_tuning_with_the_plain_predictor() -> None:
+def test_paper_tuning_with_the_plain_predictor_locks_but_rings() -> None:
+    """The identification does not depend on the tuning: every move locks as with the default
+    one. But the paper's ωc = 12.26 rad/s sits 6 % above ŵ: ζ ≈ 0.06 (MATH.md §6), so even with
+    the model locked each move overshoots by about half its amplitude and rings for 6–7 s, where
+    ωc = 1.7ŵ gives ≤ 0.5 % and 1.2 s + τ. Measured after the first lock: 48.1–50.3 % and
+    6.5–7.0 s (below the 72–81 % of MATH.md §8's reference simulation, and not for the friction:
+    48 % without it). The bounds keep 13 points of margin on the overshoot, 2 s on the settling.
+    """
     over = (("tuning__rule", "paper"), ("smith__predictor", "plain"))
     run = cached_run(replace(NOMINAL, overrides=over))
     show("paper tuning (omega_c = 12.26), plain Smith predictor", run)
     for i in range(len(NOMINAL.moves)):
         assert_locks(run, i, omega_s=0.7, omega_tol=2e-3, tau_s=0.5, tau_tol=1e-2)
-    worst = max(m.overshoot for m in move_metrics(run)[1:])
-    print(f"worst overshoot after the first lock: {100 * worst:.1f} %")
+    for m in move_metrics(run)[1:]:
+        assert 0.35 <= m.overshoot <= 0.65, m  # lightly damped, not unstable
+        assert m.settling_s >= 4.5, m
 
 
 def test_an_open_loop_disarms_the_error_detector_for_the_holdoff() -> None:

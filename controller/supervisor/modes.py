@@ -1,0 +1,70 @@
+"""The supervisor's modes (MATH.md §9.5): trust in the model in use, and the state of each
+identification channel. Each replaces overlapping flags; :class:`Supervisor` derives
+``identifying`` (ω pending or τ running), ``safe`` and ``provisional`` from them.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+
+class Trust(Enum):
+    """Trust in the model the predictor uses; Kd follows it (:meth:`Supervisor._retune`)."""
+
+    NORMAL = "normal"  # full Kd of the tuning rule
+    SAFE = "safe"  # error trigger at rest, most likely a wrong τ*: Kd × error_kd_factor
+    PROVISIONAL = "provisional"  # in safe mode, τ* from stored samples: Kd × provisional factor
+
+
+class OmegaState(Enum):
+    """The ω channel: estimator 2 and its sentinel (MATH.md §4, §5)."""
+
+    IDLE = "idle"  # locked, timed out, or never started
+    WAITING = "waiting"  # restarted, started at motion onset (estimator.frequency_start)
+    RUNNING = "running"  # fed every tick
+
+
+class TauState(Enum):
+    """The τ channel: delay estimator and its sentinels (MATH.md §3, §5, §9.5)."""
+
+    IDLE = "idle"  # locked, timed out, or never started
+    FROM_REST = "from_rest"  # started at a maneuver from the rest before it
+    FROM_HISTORY = "from_history"  # started from the stored samples (error trigger, safe mode)
+
+
+class ModelTrust:
+    """Safe mode (MATH.md §9.5) as a state machine over :class:`Trust`.
+
+    NORMAL → SAFE at an error trigger while r is at rest: the loop excites itself, most likely a
+    wrong τ* (a delay jump; a τ* error of 0.1 s destabilises the loop at rest). SAFE → PROVISIONAL
+    while a provisional τ* from stored samples is in use. Back to NORMAL at the τ lock, or at the ω
+    lock after it if ŵ has not locked since the trigger (a payload change also triggers it).
+    """
+
+    __slots__ = ("mode", "_omega_trusted")
+
+    def __init__(self) -> None:
+        self.mode = Trust.NORMAL
+        self._omega_trusted = True  # ŵ locked since the last error trigger (or none yet)
+
+    @property
+    def safe(self) -> bool:
+        """Safe mode, with a provisional τ* or not."""
+        return self.mode is not Trust.NORMAL
+
+    def error_trigger(self, at_rest: bool) -> None:
+        """A prediction-error restart; ``at_rest``: r was at rest."""
+        self._omega_trusted = False
+        if at_rest:
+            self.mode = Trust.SAFE
+
+    def tau_lock(self) -> None:
+        """τ locked: the model is trusted again if ŵ is."""
+        if self._omega_trusted:
+            self.mode = Trust.NORMAL
+
+    def omega_lock(self, tau_locked: bool) -> None:
+        """ω locked; ``tau_locked``: τ too since its restart (safe mode waited for ŵ)."""
+        self._omega_trusted = True
+        if tau_locked:
+            self.mode = Trust.NORMAL
