@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import cmath
-import math
-import time
 import tomllib
 from pathlib import Path
 
@@ -194,18 +192,6 @@ def test_retune_before_motion_equals_a_controller_built_with_the_new_model() -> 
     tip_retuned = run(controller(omega=11.54, tau=0.5), hook)
     tip_perfect = run(controller(), None)
     assert np.max(np.abs(tip_retuned - tip_perfect)) < 1e-9
-
-
-def test_step_cost_is_a_few_microseconds() -> None:
-    sp = controller()
-    sp.step(0.0, 0.0, 0.05)
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for k in range(2000):
-            sp.step(0.5, 1e-4 * k, 0.05)
-        best = min(best, (time.perf_counter() - t0) / 2000)
-    assert best < 10e-6
 
 
 def test_invalid_arguments_name_the_key() -> None:

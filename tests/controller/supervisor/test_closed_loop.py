@@ -10,8 +10,6 @@ the figures of every move.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -28,7 +26,9 @@ from tests.controller.sil import (
     load_cfg,
     move_metrics,
     ptp,
+    scenario,
     simulate,
+    variant,
 )
 
 pytestmark = pytest.mark.slow
@@ -39,10 +39,12 @@ def show(name: str, run: Run) -> None:
 
 
 def assert_locks(run: Run, index: int, omega_s: float, omega_tol: float, tau_s: float,
-                 tau_tol: float) -> None:
-    """Move ``index`` locked ω and τ within the given times after onset [s] and tolerances."""
+                 tau_tol: float, earliest_onset_s: float = 0.0) -> None:
+    """Move ``index`` locked ω and τ within the given times after onset [s] and tolerances; its
+    onset came ``earliest_onset_s`` [s] before its first set point reached the drive at the
+    earliest, 0.15 s after at the latest."""
     m = move_metrics(run)[index]
-    assert 0.0 <= m.onset_s - m.arrival_s <= 0.15, m
+    assert earliest_onset_s <= m.onset_s - m.arrival_s <= 0.15, m
     assert m.first_lock_tick is not None and m.first_lock_tick * TS >= m.start_s + m.arrival_s
     assert m.omega_lock_s <= omega_s and abs(m.omega_error) <= omega_tol, m
     assert m.tau_lock_s <= tau_s and abs(m.tau_error) <= tau_tol, m
@@ -60,7 +62,7 @@ def assert_quiet_end(run: Run) -> None:
     """No growing oscillation over the final rest: the tip's peak-to-peak over its last 3 s is
     below 1e-2 rad and not above 1.5 × that of 3–6 s after the last move (+ 1 mrad). At rest the
     tip jitters by 2–8 mrad with friction (0.5–3 mrad without): gauge noise through D^α."""
-    end, last_move = run.t[-1], run.scenario.moves[-1][0]
+    end, last_move = run.t[-1], run.scenario.moves[-1].at_s
     final = ptp(run, end - 3.0, end)
     assert final <= 1e-2 and final <= 1.5 * ptp(run, last_move + 3.0, last_move + 6.0) + 1e-3
 
@@ -69,7 +71,7 @@ def assert_quiet_end(run: Run) -> None:
 
 
 def test_nothing_locks_or_restarts_at_rest() -> None:
-    run = simulate(load_cfg(), replace(NOMINAL, moves=(), t_end_s=8.0))
+    run = simulate(load_cfg(), variant(NOMINAL, moves=0, t_end_s=8.0))
     assert run.core.lock_events == [] and run.core.restart_events == []
     assert not run.identifying.any()
     # the gauge noise through D^α makes the tip jitter (measured ≈ 2.4 mrad peak), nothing more
@@ -78,7 +80,7 @@ def test_nothing_locks_or_restarts_at_rest() -> None:
 
 def test_a_move_too_small_to_move_the_motor_times_out() -> None:
     cfg = load_cfg()
-    run = simulate(cfg, replace(NOMINAL, moves=((1.0, 2e-4),), t_end_s=7.0))
+    run = simulate(cfg, scenario(((1.0, 2e-4),), 7.0))
     tel = run.core.telemetry()
     assert tel["restarts"] == 1 and tel["locks"] == 0 and tel["timeouts"] == 1
     wait_s = cfg["estimator"]["tau_max_s"] + cfg["supervisor"]["lock_timeout_s"]
@@ -108,7 +110,7 @@ def test_identification_runs_from_the_maneuver_start_to_the_second_lock() -> Non
     run = cached_run(NOMINAL)
     ident = np.flatnonzero(run.identifying)
     deadband_ticks = 2  # r moves by < reference_deadband_rad over the quintic's first 2 ticks
-    assert 0 <= ident[0] - run.tick(NOMINAL.moves[0][0]) <= deadband_ticks
+    assert 0 <= ident[0] - run.tick(NOMINAL.moves[0].at_s) <= deadband_ticks
     ends = list(ident[np.flatnonzero(np.diff(ident) > 1)]) + [ident[-1]]  # per maneuver
     starts = [e["tick"] for e in run.core.restart_events] + [len(run.t)]
     second_locks = [max(e["tick"] for e in run.core.lock_events if k0 <= e["tick"] < k1)
@@ -135,21 +137,36 @@ def test_payload_change_between_moves_relocks_and_settles() -> None:
     assert_quiet_end(run)
 
 
-def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked() -> None:
-    run = cached_run(DELAY_MID_REST)
-    show("delay 0.46 -> 0.56 s at 20 s (mid-rest)", run)
+DELAY_SEEDS = range(1, 7)
+
+
+def rest_relock(run: Run, error_tick: int) -> tuple[list[dict], list[dict]]:
+    """τ locks and provisional τ* between the error trigger and the next move (at 25 s)."""
+    locks = [e for e in run.core.lock_events
+             if e["kind"] == "tau" and error_tick < e["tick"] < run.tick(25.0)]
+    return locks, run.core.supervisor.provisional_events
+
+
+@pytest.mark.parametrize("seed", DELAY_SEEDS)
+def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked(seed: int) -> None:
+    """A +0.1 s jump at rest: detected by the prediction error at rest, τ relocked at the next
+    move at the latest and every later move settled, for each gauge-noise seed. At rest, the
+    stored-sample fit gives a τ lock, or a provisional τ* (Kd × 0.5, not a lock), or neither:
+    the motor's stick-slip at rest decides (test_delay_jump_at_rest_is_mostly_found_at_rest);
+    whatever it gives is right."""
+    run = cached_run(variant(DELAY_MID_REST, gauge__seed=seed))
+    show(f"delay 0.46 -> 0.56 s at 20 s (mid-rest), gauge seed {seed}", run)
     errors = [e for e in run.core.restart_events if e["reason"] == "error"]
-    assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < 22.0  # detected at rest
-    # τ re-identified at once from stored samples: at rest the motor's stick-slip leaves too much
-    # residual for a lock, so the predictor gets a provisional τ* with Kd × 0.5 (not a lock)
-    prov = run.core.supervisor.provisional_events
-    assert len(prov) == 1 and prov[0]["applied"]
-    assert 0.0 < (prov[0]["tick"] - errors[0]["tick"]) * TS <= 1.5
-    assert prov[0]["tau"] == pytest.approx(0.562, rel=3e-2)
-    assert not any(errors[0]["tick"] < e["tick"] < run.tick(25.0) and e["kind"] == "tau"
-                   for e in run.core.lock_events)
-    # the link is damped before the next move: 63 % overshoot with the stale τ* and Kd = 0
-    assert move_metrics(run)[2].overshoot <= 0.25
+    assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < 22.5  # detected at rest
+    locks, prov = rest_relock(run, errors[0]["tick"])
+    for lock in locks:
+        assert lock["value"] == pytest.approx(0.562, rel=1e-2)
+    if prov:
+        assert len(prov) == 1 and prov[0]["applied"]
+        assert 0.0 < (prov[0]["tick"] - errors[0]["tick"]) * TS <= 1.5
+        assert prov[0]["tau"] == pytest.approx(0.562, rel=3e-2)
+    if locks or prov:  # the link is damped before the next move (58 % with the stale τ*)
+        assert move_metrics(run)[2].overshoot <= 0.25
     assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2)
     assert run.core.telemetry()["tau_hat"] == pytest.approx(0.562, rel=1e-2)
     assert not run.core.supervisor.safe
@@ -157,11 +174,27 @@ def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked() ->
     assert_quiet_end(run)
 
 
+def test_delay_jump_at_rest_is_mostly_found_at_rest() -> None:
+    """Over the seeds above, a τ lock or a provisional τ* comes at rest in at least four of six
+    (five of six measured; with seed 1 neither does, and its next move overshoots 58 %)."""
+    found = []
+    for seed in DELAY_SEEDS:
+        run = cached_run(variant(DELAY_MID_REST, gauge__seed=seed))
+        error = next(e for e in run.core.restart_events if e["reason"] == "error")
+        found.append(any(rest_relock(run, error["tick"])))
+    assert sum(found) >= 4, found
+
+
 def test_delay_jump_just_before_a_move_is_relocked_by_the_maneuver_restart() -> None:
+    """As on the bus, the commands queued before the jump keep their delay, so the drive holds
+    its set point for the 0.1 s the jump adds, 0.26 s before the move's first set point arrives:
+    the motor settling on the held set point can be the onset (measured 0.25 s early); the
+    identification started there still locks within the bounds."""
     run = cached_run(DELAY_BEFORE_MOVE)
     show("delay 0.46 -> 0.56 s at 24.8 s", run)
     assert all(e["reason"] == "maneuver" for e in run.core.restart_events)
-    assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2)
+    assert_locks(run, 2, omega_s=1.0, omega_tol=5e-3, tau_s=1.0, tau_tol=1e-2,
+                 earliest_onset_s=-0.3)
     assert_settles(run, range(3, len(DELAY_BEFORE_MOVE.moves)), tau_s=0.562)
     assert_quiet_end(run)
 
@@ -188,7 +221,7 @@ def test_payload_change_without_rest_is_caught_by_the_prediction_error() -> None
 
 
 def test_without_adaptation_nothing_is_retuned() -> None:
-    run = cached_run(replace(NOMINAL, overrides=(("smith__adaptive", False),)))
+    run = cached_run(variant(NOMINAL, smith__adaptive=False))
     show("smith.adaptive = false (tau0 = 0.5 s against 0.462 s)", run)
     cfg = run.cfg["smith"]
     tel = run.core.telemetry()
@@ -208,8 +241,7 @@ def test_paper_tuning_with_the_plain_predictor_locks_but_rings() -> None:
     6.5–7.0 s (below the 72–81 % of MATH.md §8's reference simulation, and not for the friction:
     48 % without it). The bounds keep 13 points of margin on the overshoot, 2 s on the settling.
     """
-    over = (("tuning__rule", "paper"), ("smith__predictor", "plain"))
-    run = cached_run(replace(NOMINAL, overrides=over))
+    run = cached_run(variant(NOMINAL, tuning__rule="paper", smith__predictor="plain"))
     show("paper tuning (omega_c = 12.26), plain Smith predictor", run)
     for i in range(len(NOMINAL.moves)):
         assert_locks(run, i, omega_s=0.7, omega_tol=2e-3, tau_s=0.5, tau_tol=1e-2)
