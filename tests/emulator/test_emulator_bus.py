@@ -138,7 +138,9 @@ def test_watchdog_faults_and_holds_until_explicit_reset(port, test_bus, tmp_path
     fault_tick = tick[fault_rows[0]]
     assert tr["fault_code"][fault_rows[0]] == 1  # WATCHDOG
     watchdog_ticks = round(config.load()["timing"]["watchdog_s"] / 0.002)
-    assert fault_tick - last_cmd <= watchdog_ticks + 2, (fault_tick, last_cmd)
+    taken = tick[np.argmax(tr["cmd_due_tick"] == last_cmd)]  # the drive took the last one then
+    assert taken - last_cmd <= 25, "taken within 50 ms of the tick it answers"
+    assert fault_tick - taken == watchdog_ticks, (fault_tick, taken, last_cmd)
     resumed = (tick >= phases[0] + 720) & (tick < phases[0] + 900)
     assert np.all(tr["drive_state"][resumed] == 2), "commands alone must not clear the fault"
     assert np.max(np.abs(tr["theta_m_rad"][resumed] - 0.2)) < 0.01, "the drive must hold"
