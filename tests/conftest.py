@@ -19,6 +19,7 @@ from rig import config
 from tests.nodes import Nodes
 
 REPO = Path(__file__).resolve().parents[1]
+DATA = REPO.parent / "shared" / "data"  # the reference traces beside the clone, with their truths
 _ports = itertools.count(41000 + (os.getpid() % 400) * 20)
 
 

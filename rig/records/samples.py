@@ -38,6 +38,14 @@ def load_trace(path: str | Path) -> Trace:
 
 
 def _load_csv(path: Path) -> Trace:
+    try:
+        return _read_csv(path)
+    except UnicodeDecodeError:
+        raise TraceError(f"{path}: not a text CSV file; expected columns "
+                         f"{', '.join(CSV_COLUMNS)}") from None
+
+
+def _read_csv(path: Path) -> Trace:
     with path.open(newline="") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]

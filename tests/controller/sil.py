@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,9 +22,10 @@ from protocol.timing import TS_S as TS
 from rig import config
 from rig.runs.sil import simulate as sil_simulate
 from rig.scenario import Event, Move, Scenario
+from tests.conftest import REPO
 
 MOVE_S = 0.4  # quintic duration [s]
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = REPO
 
 
 def load_cfg(**overrides: Any) -> dict[str, Any]:

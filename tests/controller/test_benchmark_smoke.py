@@ -6,9 +6,10 @@ estimator 2 locks ω within 0.2 % (0.5 % at 5 % gauge noise), the exact-delay fi
 import re
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.conftest import REPO
+
+ROOT = REPO
 METHODS = ("alg2+sent", "alg2 nostop", "SVF-LS", "FFT peak", "OE+sent", "xcorr", "Pade")
 
 

@@ -4,7 +4,6 @@ import csv
 import json
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,8 +12,8 @@ from scipy.integrate import solve_ivp
 from controller.estimator_frequency import FrequencyEstimator
 from controller.operators import Chain
 from controller.sentinel import Sentinel
+from tests.conftest import DATA
 
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 K = 1.66
 W = math.sqrt(K / (0.05 * 0.5**2))  # 11.524 rad/s
 CHI = 0.37  # gauge offset [N·m]

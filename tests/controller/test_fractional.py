@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +11,9 @@ from scipy import signal
 
 from controller.fractional import FractionalDerivative, FractionalSettings, oustaloup_zpk
 from protocol.timing import TS_S as TS
+from tests.conftest import REPO
 
-CFG = tomllib.loads((Path(__file__).parents[2] / "hil.toml").read_text())
+CFG = tomllib.loads((REPO / "hil.toml").read_text())
 ALPHA = 0.889
 DEFAULTS = FractionalSettings.from_config(CFG)
 # MATH §6's band edge (300 rad/s) lags 8.5° at 50 rad/s; hil.toml's 1000 rad/s keeps it < 3°

@@ -4,15 +4,14 @@ import copy
 import csv
 import json
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from controller.identify import IdentifySettings, identify
+from tests.conftest import DATA, REPO
 
-ROOT = Path(__file__).resolve().parents[2]
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+ROOT = REPO
 TRUTHS = json.loads((DATA / "truths.json").read_text())
 CFG = tomllib.loads((ROOT / "hil.toml").read_text())
 # keys not (yet) in hil.toml are passed explicitly; the reference traces are FOH-held

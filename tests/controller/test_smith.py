@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import cmath
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +13,9 @@ from controller.fractional import FractionalSettings
 from controller.smith import SmithPredictor, filter_f_continuous, filter_f_discrete, model_zoh
 from controller.tuning import gains
 from protocol.timing import TS_S as TS
+from tests.conftest import REPO
 
-CFG = tomllib.loads((Path(__file__).parents[2] / "hil.toml").read_text())
+CFG = tomllib.loads((REPO / "hil.toml").read_text())
 W, TAU, MU, K = 11.524, 0.46, 0.03, 1.66  # MATH.md §1 nominal plant
 TF = CFG["smith"]["filter_tf_s"]
 DEFAULTS = FractionalSettings.from_config(CFG)

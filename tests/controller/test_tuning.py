@@ -23,8 +23,9 @@ from controller.tuning import (
     nyquist,
 )
 from protocol.timing import TS_S as TS
+from tests.conftest import REPO
 
-CFG = tomllib.loads((Path(__file__).parents[2] / "hil.toml").read_text())
+CFG = tomllib.loads((REPO / "hil.toml").read_text())
 W0 = 11.54
 PAPER_WC = CFG["tuning"]["paper_crossover_rad_s"]
 DEFAULTS = FractionalSettings.from_config(CFG)

@@ -17,8 +17,8 @@ import pytest
 from protocol.bus import bus_from_env
 from rig import config, scenario
 from rig.runs.pipeline import run_sil
+from tests.conftest import REPO
 
-REPO = Path(__file__).resolve().parents[2]
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
 # one rerun: a scenario runs in real time on a shared 2-core VM whose scheduling stalls of up to
 # 0.6 s (a controller that falls behind by more than the link delay) are not the rig's to remove

@@ -9,9 +9,8 @@ import math
 import numpy as np
 from scipy.signal import lsim
 
-from tests.conftest import REPO
+from tests.conftest import DATA
 
-DATA = REPO.parent / "shared" / "data"
 TRUTHS = json.loads((DATA / "truths.json").read_text())
 TS = 0.002
 LSB = 7e-5

@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-TRUTHS = json.loads((DATA / "truths.json").read_text()) if DATA.exists() else {}
+from tests.conftest import DATA
+
+TRUTHS = json.loads((DATA / "truths.json").read_text())
 
 
 def hil(*args: str) -> subprocess.CompletedProcess:
@@ -47,7 +47,6 @@ def test_design_rejects_crossover_below_omega():
     assert "Traceback" not in out.stderr
 
 
-@pytest.mark.skipif(not TRUTHS, reason="shared/data not present")
 @pytest.mark.parametrize("trace", ["nominal-noisefree", "nominal-noise1pct"])
 def test_identify_reference_traces(trace):
     truth = TRUTHS[trace]
@@ -72,9 +71,12 @@ def test_identify_bad_file_gives_one_line(tmp_path):
                                  "expected t, theta_ref, theta_m, gauge"
     out = hil("identify", str(tmp_path / "none.csv"))
     assert out.returncode == 2 and "no such file" in out.stderr
+    bad.write_bytes(bytes(range(256)) * 4)
+    out = hil("identify", str(bad))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"error: {bad}: not a text CSV file; expected columns t, theta_ref, theta_m, gauge")
 
 
-@pytest.mark.skipif(not TRUTHS, reason="shared/data not present")
 @pytest.mark.parametrize("lead_ticks", [0, 150])
 def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path, lead_ticks):
     """lead_ticks = 150: a bus log of the link's playout, each DRIVE_CMD on the bus 0.3 s before
