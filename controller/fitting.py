@@ -13,7 +13,10 @@ so a fit never holds a controller step. ``estimator.fit_runner`` says where the 
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
+import signal
 import sys
 import time
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -21,6 +24,7 @@ from typing import Any
 
 RUNNERS = ("process", "thread", "inline")
 SWITCH_INTERVAL_S = 0.0005
+PR_SET_PDEATHSIG = 1
 
 
 def _timed(job: Any) -> tuple[Any, float]:
@@ -36,9 +40,22 @@ def _warm_up() -> None:
     import controller.supervisor.tau  # noqa: F401
 
 
+def _die_with(parent_pid: int) -> None:
+    """Worker initializer: the worker ends when the controller process that started it ends
+    (Linux's parent-death signal), so a killed controller leaves no fit worker behind; it ends at
+    once if that process is already gone."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(0)
+
+
 def _executor(runner: str) -> Executor | None:
     if runner == "process":
-        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_die_with, initargs=(os.getpid(),))
     if runner == "thread":
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         return ThreadPoolExecutor(max_workers=1, thread_name_prefix="delay-fit")

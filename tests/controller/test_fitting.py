@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from typing import Any
 
@@ -9,6 +11,7 @@ import pytest
 
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
+from tests.conftest import REPO
 from tests.controller.sil import NOMINAL, load_cfg, simulate, variant
 
 WANTED_FIT = 10  # take the 10th wanted fit of the first maneuver (well after motion onset)
@@ -70,3 +73,41 @@ def test_a_fit_in_the_worker_process_equals_the_fit_in_this_one() -> None:
 def test_an_unknown_runner_is_refused() -> None:
     with pytest.raises(ValueError, match="fit runner 'gpu'"):
         FitRunner(OneJob(None), "gpu")
+
+
+HOLDER = """
+import sys, time
+from controller.fitting import FitRunner
+class Owner:
+    inline_fit, wants_fit = False, False
+runner = FitRunner(Owner(), "process")
+assert runner.wait_ready(60.0)
+print(*(p.pid for p in runner._pool._processes.values()), flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_killed_controller_leaves_no_fit_worker_behind() -> None:
+    """The worker process ends with the process that started it, even when that one is killed
+    (SIGKILL runs none of its clean-up)."""
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER], cwd=REPO, stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        (worker,) = map(int, holder.stdout.readline().split())
+        assert _alive(worker)
+    finally:
+        holder.kill()
+        holder.wait(10)
+    end = time.monotonic() + 10.0
+    while _alive(worker) and time.monotonic() < end:
+        time.sleep(0.05)
+    assert not _alive(worker), f"fit worker {worker} outlived its controller"
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie, dead but not yet reaped, counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
