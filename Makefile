@@ -18,17 +18,17 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(HIL) run paper-nominal
 
-## the whole test suite (what CI runs), the HIL regression scenarios included (~11 min on 2 cores)
+## the whole test suite (what CI runs), the HIL regression scenarios included (~15 min on 2 cores)
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 
-## everything but the HIL regression scenarios (~4 min)
+## everything but the HIL regression scenarios (~7 min)
 test-fast: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q -m "not hil"
 
-## the HIL regression suite alone: every scenario over the real bus and link in real time (~6 min)
+## the HIL regression suite alone: every scenario over the real bus and link in real time (~8 min)
 test-hil: $(STAMP)
 	$(PY) -m pytest -q -m hil
 
