@@ -1,4 +1,4 @@
-"""What the report's adaptation figure centres on (rig.report.adaptation_windows)."""
+"""What the report's adaptation figure centres on (rig.runs.report.adaptation_windows)."""
 
 from rig.runs.report import adaptation_windows
 

@@ -1,4 +1,4 @@
-"""SIL with the bus run's host stalls (``[sil]`` in hil.toml, rig.sim.HostStalls)."""
+"""SIL with the bus run's host stalls (``[sil]`` in hil.toml, rig.runs.sil.HostStalls)."""
 
 from __future__ import annotations
 
