@@ -14,6 +14,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import can
@@ -149,23 +151,31 @@ def rig_bus(port: int) -> can.BusABC:
     return can.Bus(interface="udp_multicast", channel="239.74.163.2", port=port, fd=False)
 
 
-@realtime("delays are measured on the wall clock: a stall of the gateway above 0.5 s")
-def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(nodes, port, tmp_path):
-    n = 30 * RATE_HZ
+@contextmanager
+def console_to_rig_bus(nodes: Nodes, port: int) -> Iterator[tuple[can.BusABC, Collector]]:
+    """A gateway, the console's bus through it and a collector of the rig bus; the gateway must
+    stop cleanly at the end."""
     gateway = start_gateway(nodes)
     listener = rig_bus(port)
     try:
         console = console_bus(port)
         rig = Collector(listener).start()
         try:
-            sent = send_commands(console, n)
-            time.sleep(FORWARD_DELAY_S + 1.0)
+            yield console, rig
         finally:
             rig.stop()
             console.shutdown()
     finally:
         assert nodes.stop(gateway) == 0
         listener.shutdown()
+
+
+@realtime("delays are measured on the wall clock: a stall of the gateway above 0.5 s")
+def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(nodes, port, tmp_path):
+    n = 30 * RATE_HZ
+    with console_to_rig_bus(nodes, port) as (console, rig):
+        sent = send_commands(console, n)
+        time.sleep(FORWARD_DELAY_S + 1.0)
     got = rig.of(DRIVE_CMD)
     order = [cmd_index(f) for _, f in got]
     assert len(order) == n, f"{n - len(order)} frames lost"
@@ -188,24 +198,13 @@ def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(nodes, por
 @realtime("the switch is timed against the ack's wall time to 1 ms")
 def test_delay_jump_takes_effect_at_the_acked_moment(nodes, port, tmp_path):
     n = 5 * RATE_HZ
-    gateway = start_gateway(nodes)
-    listener = rig_bus(port)
-    try:
-        console = console_bus(port)
-        rig = Collector(listener).start()
-        acks: list[dict] = []
+    acks: list[dict] = []
+    with console_to_rig_bus(nodes, port) as (console, rig):
         jump = threading.Timer(0.1, lambda: acks.append(hil_fault(port, "delay", "0.8")))
-        try:
-            jump.start()
-            sent = send_commands(console, n)
-            jump.join(30)
-            time.sleep(0.8 + 1.0)
-        finally:
-            rig.stop()
-            console.shutdown()
-    finally:
-        assert nodes.stop(gateway) == 0
-        listener.shutdown()
+        jump.start()
+        sent = send_commands(console, n)
+        jump.join(30)
+        time.sleep(0.8 + 1.0)
     assert acks and acks[0]["by"] == "gateway" and acks[0]["kind"] == "delay"
     t_ack = acks[0]["t_effective"]
     got = rig.of(DRIVE_CMD)
