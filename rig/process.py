@@ -11,8 +11,25 @@ import sys
 import time
 from collections.abc import Callable
 
-PR_SET_TIMERSLACK = 29
+PR_SET_TIMERSLACK, PR_SET_PDEATHSIG = 29, 1
 MCL_CURRENT, MCL_FUTURE = 1, 2
+PARENT_ENV = "HIL_PARENT_PID"
+"""Set by ``hil run`` for the processes it starts: the pid they must not outlive."""
+
+
+def die_with_parent() -> None:
+    """When started by ``hil run`` (PARENT_ENV), end with it: SIGTERM (a clean stop) when it
+    ends, however it ends (Linux's parent-death signal), and exit at once if it is already gone.
+    The variable is not passed on to this process's own children."""
+    parent = os.environ.pop(PARENT_ENV, None)
+    if parent is None:
+        return
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != int(parent):
+        sys.exit(3)
 
 
 def tune_for_realtime(priority: int = 0, all_threads: bool = False) -> list[str]:

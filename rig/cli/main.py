@@ -25,6 +25,7 @@ from rig.cli import (
     run,
     sim,
 )
+from rig.process import die_with_parent
 
 SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench,
                keys)
@@ -44,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    die_with_parent()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

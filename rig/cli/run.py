@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from rig import config, scenario
-from rig.cli.summary import print_run_summary
+from rig.cli.summary import INCOMPLETE, print_run_summary
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -31,13 +31,17 @@ def run(args: argparse.Namespace) -> int:
     scen.config(cfg)  # validate the scenario's overrides before starting anything
     holder: list[Any] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: holder and holder[0].stop())
+        signal.signal(sig, lambda number, _: holder and holder[0].stop(
+            f"interrupted by {signal.Signals(number).name}"))
     with Progress(transient=False) as bar:
         task = bar.add_task(f"{scen.name} (hil, {scen.duration_s:.0f} s)", total=1.0)
         body, folder = run_hil(scen, cfg, args.config, args.overrides, Path(args.runs),
                                lambda f: bar.update(task, completed=f), holder.append)
-        bar.update(task, completed=1.0)
-    if body.get("cut_short"):
-        print(f"hil run: cut short; what was recorded is in {folder}", file=sys.stderr)
+        if not body.get("cut_short"):
+            bar.update(task, completed=1.0)
     print_run_summary(body, folder)
+    if body.get("cut_short"):
+        print(f"hil run: incomplete ({body.get('reason', 'cut short')}); what was recorded is "
+              f"in {folder}", file=sys.stderr)
+        return INCOMPLETE
     return 0 if body["passed"] else 1

@@ -9,6 +9,9 @@ from rich.table import Table
 
 from protocol.frames import choice_names
 
+INCOMPLETE = 3
+"""Exit status of ``hil run`` and ``hil sim`` for a run cut short (DESIGN §5): a process died,
+Ctrl-C or SIGTERM; 0 every expectation holds, 1 one failed, 2 bad input."""
 _STATES = choice_names("DRIVE_STATUS", "State")
 _FAULTS = choice_names("DRIVE_STATUS", "FaultCode")
 
@@ -44,8 +47,9 @@ def print_emulator_summary(snap: dict[str, Any]) -> None:
 
 def print_run_summary(body: dict[str, Any], folder: Any) -> None:
     """Expectations and key figures of a run, and where its folder is."""
-    table = Table(title=f"{body['scenario']} ({body.get('mode', '')}): "
-                        f"{'PASSED' if body['passed'] else 'FAILED'}")
+    verdict = "INCOMPLETE" if body.get("cut_short") else (
+        "PASSED" if body["passed"] else "FAILED")
+    table = Table(title=f"{body['scenario']} ({body.get('mode', '')}): {verdict}")
     for col in ("metric", "op", "bound", "value", "ok"):
         table.add_column(col, justify="right")
     for x in body["expectations"]:
@@ -58,4 +62,6 @@ def print_run_summary(body: dict[str, Any], folder: Any) -> None:
         console.print(f"real-time factor {timing['realtime_factor']:.0f}×, controller step "
                       f"p50 {timing['controller_step_p50_us']:.1f} µs, "
                       f"p99 {timing['controller_step_p99_us']:.1f} µs")
-    console.print(f"run folder: {folder}  (report: {folder}/report.html)")
+    for move in body.get("incomplete_moves", []):
+        console.print(f"move at {move['start_s']:g} s not scored: {move['why']}")
+    console.print(f"run folder: {folder}  (report: {folder}/report.html)", soft_wrap=True)

@@ -44,14 +44,20 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     t0 = state.t0_wall
     base = {"scenario": scenario.name, "mode": "hil", "description": scenario.description,
             "duration_s": scenario.duration_s, "cut_short": state.cut_short}
+    if state.reason:
+        base["reason"] = state.reason
+    nothing = {**base, "passed": False, "cut_short": True, "moves": [], "events": [],
+               "estimates": {}, "timing": {}, "bus": {}, "expectations": []}
+    nothing.setdefault("reason", "nothing was recorded")
     if t0 is None or not (folder / "truth.csv").exists():
-        return {**base, "passed": False, "cut_short": True, "moves": [], "events": [],
-                "estimates": {}, "timing": {}, "bus": {}, "expectations": []}, None
+        return nothing, None
     acks = [e for e in console.get("log", []) if e.get("kind") == "fault"]
     delays = [(a["effective_wall_s"] - t0, a["value"]) for a in acks
               if a.get("fault") == "delay" and a.get("effective_wall_s")]
     files = [trace for trace, _ in state.controller_files]
     trace = merge.merge(folder, cfg, files, t0, scenario.duration_s, delays)
+    if len(trace["t_s"]) == 0:
+        return nothing, None
     index = {int(k): i for i, k in enumerate(trace["tick"])}
     locks, restarts = ([ev for tr, sm in state.controller_files
                         for ev in merge.controller_events(sm, tr, index, kind)]

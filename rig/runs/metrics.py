@@ -22,22 +22,28 @@ from rig.scenario import Scenario
 
 STEADY_AFTER_S = 10.0
 STEADY_WINDOW_S = 1.0
+COMPLETE_SLACK_S = 0.5  # a move whose window ends this much after the recorded trace is complete
 WINDOW_EVENTS = ("payload", "delay", "link_cut", "controller_restart")
 ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
 COMPANION = {"omega": "k", "tau": "mu"}  # locked together with the main estimate
 
 
-def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float]]:
-    """(first tick, end tick, start value, target) of each move. A move's own response lasts
-    until the next move or the next event (a plant or link change during its rest is measured
-    as that event's effect, not as this move's settling); gauge offset and drift do not end it:
-    rejecting them over the whole rest is what those scenarios test."""
+def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float, bool]]:
+    """(first tick, end tick, start value, target, complete) of each move, for a trace of ``n``
+    ticks. A move's own response lasts until the next move, the next event (a plant or link
+    change during its rest is measured as that event's effect, not as this move's settling) or
+    the scenario's end; gauge offset and drift do not end it: rejecting them over the whole rest
+    is what those scenarios test. A move is complete when the trace holds its window (within
+    COMPLETE_SLACK_S); a run cut short leaves the later ones incomplete."""
     out, value = [], 0.0
-    starts = [round(m.at_s / TS_S) for m in scenario.moves] + [n]
+    last = max(round(scenario.duration_s / TS_S), n)
+    starts = [round(m.at_s / TS_S) for m in scenario.moves] + [last]
     events = [round(e.at_s / TS_S) for e in scenario.events if e.kind in WINDOW_EVENTS]
+    slack = round(COMPLETE_SLACK_S / TS_S)
     for i, move in enumerate(scenario.moves):
-        end = min([starts[i + 1], n, *(k for k in events if k > starts[i])])
-        out.append((starts[i], end, value, move.to_rad))
+        end = min([starts[i + 1], last, *(k for k in events if k > starts[i])])
+        complete = starts[i] < n and end <= n + slack
+        out.append((starts[i], min(end, n), value, move.to_rad, complete))
         value = move.to_rad
     return out
 
@@ -48,7 +54,7 @@ def ripple_growth(trace: dict[str, np.ndarray], events: list[dict], moves: list[
     that over the 1 s starting 0.5 s after the event (> 1: the oscillation grows)."""
     t, tip = trace["t_s"], trace["theta_t_rad"]
     out = []
-    for ev in (e for e in events if e["kind"] in ("payload", "delay")):
+    for ev in (e for e in events if e["kind"] in ("payload", "delay") and t.size):
         later = [m["start_s"] for m in moves if m["start_s"] > ev["at_s"]]
         end = later[0] if later else float(t[-1])
         early = tip[(t >= ev["at_s"] + 0.5) & (t < ev["at_s"] + 1.5)]
@@ -115,20 +121,24 @@ def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: l
     the supervisor's (estimator.onset_threshold_lsb, supervisor.onset_jitter_factor)."""
     threshold = cfg["estimator"]["onset_threshold_lsb"] * cfg["encoder"]["lsb_rad"]
     jitter_factor = cfg["supervisor"]["onset_jitter_factor"]
-    n = len(trace["t_s"])
-    windows = move_windows(scenario, n)
-    moves, onsets = [], []
-    for first, end, start, target in windows:
+    moves, incomplete = [], []
+    for first, end, start, target, complete in move_windows(scenario, len(trace["t_s"])):
+        if not complete:
+            incomplete.append({"start_s": first * TS_S, "target_rad": target,
+                               "why": "the recorded trace ends before its window"})
+            continue
         moves.append(move_metrics(trace, first, end, start, target))
         onset = motion_onset(trace["theta_m_rad"], first, end, threshold, jitter_factor)
-        onsets.append(None if onset is None else onset * TS_S)
-        moves[-1]["motor_onset_s"] = onsets[-1]
+        moves[-1]["motor_onset_s"] = None if onset is None else onset * TS_S
     estimates = lock_list(trace, locks)
-    return {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
+    body = {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
             "estimates": estimates,
             "events": _events(events, estimates, moves, [r["tick"] * TS_S for r in restarts]),
             "outages": outages(trace, events),
             "ripple_growth": ripple_growth(trace, events, moves)}
+    if incomplete:
+        body["incomplete_moves"] = incomplete
+    return body
 
 
 def _events(events: list[dict], estimates: dict[str, list], moves: list[dict],
@@ -239,6 +249,15 @@ def _max(values) -> float | None:
 
 
 def check(expectations, figures: dict[str, float | None], mode: str) -> list[dict[str, Any]]:
-    """Each expectation of ``mode`` (sil or hil) with the run's value and whether it holds."""
-    return [{"metric": e.metric, "op": e.op, "bound": e.bound, "value": figures.get(e.metric),
-             "ok": e.holds(figures.get(e.metric))} for e in expectations if e.applies(mode)]
+    """Each expectation of ``mode`` (sil or hil) with the run's value and whether it holds; one
+    whose metric this run did not compute fails, and says why."""
+    out = []
+    for e in (e for e in expectations if e.applies(mode)):
+        value = figures.get(e.metric)
+        row = {"metric": e.metric, "op": e.op, "bound": e.bound, "value": value,
+               "ok": e.holds(value)}
+        if value is None:
+            row["why"] = ("not computed: nothing in this run to compute it from (no complete "
+                          "move, lock or event of that kind)")
+        out.append(row)
+    return out

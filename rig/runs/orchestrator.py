@@ -1,8 +1,13 @@
 """The processes of a HIL run (``hil run``, DESIGN §5), each separate: the gateway (which records
 the rig bus to ``bus.log``), the emulator (with its Zenoh fault listener), the controller
-(console site, through the ``zenoh`` interface) and the scripted console. The orchestrator
-restarts the controller on a ``controller_restart`` event and stops everything at the end (also
-on Ctrl-C); what the processes recorded stays in the run folder (rig.runs.pipeline evaluates it).
+(console site, through the ``zenoh`` interface) and the scripted console.
+
+The orchestrator supervises them: it waits for each to come up (its liveliness token), watches
+every one it started (exit status and liveliness) and stops the run as soon as one dies or stops
+answering, naming it, its exit status and the last lines of its log. It restarts the controller
+on a ``controller_restart`` event and stops everything at the end, on Ctrl-C or SIGTERM. Every
+child dies with it, even when it is killed (``HIL_PARENT_PID``: rig.process.die_with_parent);
+what the children recorded stays in the run folder (rig.runs.pipeline evaluates it).
 """
 
 from __future__ import annotations
@@ -13,17 +18,22 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.errors import LinkError
 from protocol.link import LinkKeys
 from protocol.sessions import client_session, wait_alive
+from rig.process import PARENT_ENV
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
 BACKGROUND_NICE = 10  # the scripted console yields the CPU to the loop
 STOP_TIMEOUT_S = 15.0
+POLL_S = 0.05
+LOG_TAIL_LINES = 8
 
 
 @dataclass
@@ -31,21 +41,31 @@ class Child:
     name: str
     popen: subprocess.Popen
     started_wall: float
+    log: Path
+    retired: bool = False  # stopped on purpose (a controller restart): its end is no failure
+
+    def tail(self, lines: int = LOG_TAIL_LINES) -> list[str]:
+        """The last lines of its log."""
+        try:
+            return self.log.read_text(errors="replace").splitlines()[-lines:]
+        except OSError:
+            return []
 
 
 @dataclass
 class RunState:
-    """What the orchestrator did: processes, restarts, whether the run was cut short."""
+    """What the orchestrator did: processes, restarts, whether and why the run was cut short."""
 
     children: list[Child] = field(default_factory=list)
     controller_files: list[tuple[Path, Path]] = field(default_factory=list)
     restarts: list[dict[str, Any]] = field(default_factory=list)
     t0_wall: float | None = None
     cut_short: bool = False
+    reason: str | None = None
 
     def as_json(self) -> dict[str, Any]:
         """The ``run.json`` of the run folder."""
-        return {"t0_wall_s": self.t0_wall, "cut_short": self.cut_short,
+        return {"t0_wall_s": self.t0_wall, "cut_short": self.cut_short, "reason": self.reason,
                 "restarts": self.restarts,
                 "exit_codes": {f"{c.name}-{i}": c.popen.returncode
                                for i, c in enumerate(self.children)}}
@@ -55,44 +75,61 @@ class Orchestrator:
     """Runs one scenario; ``run()`` returns the RunState once every process has stopped."""
 
     def __init__(self, cfg: dict[str, Any], scenario: Scenario, folder: Path, config_path: str,
-                 overrides: list[str], progress: Any = None) -> None:
+                 overrides: list[str], progress: Callable[[float], None] | None = None,
+                 tell: Callable[[str], None] | None = None) -> None:
+        """``progress`` gets the scenario's progress [0, 1]; ``tell`` each line about a process
+        that failed (stderr by default)."""
         self.cfg, self.scenario, self.folder = cfg, scenario, folder
         self.base_args = ["--config", config_path]
         for item in [*scenario.override_items(), *overrides]:
             self.base_args += ["--set", item]
         self.progress = progress
+        self.tell = tell or (lambda line: print(line, file=sys.stderr, flush=True))
         self.state = RunState()
         self._stop = threading.Event()
         self.keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
+        self._seen: dict[str, tuple[float, float]] = {}  # name -> (last token put, last delete)
         (folder / "logs").mkdir(exist_ok=True)
 
-    def stop(self) -> None:
-        self.state.cut_short = True
+    def stop(self, reason: str = "interrupted") -> None:
+        """Cut the run short (safe from a signal handler)."""
+        self._cut(reason)
         self._stop.set()
 
     def run(self) -> RunState:
-        self._start_rig()
-        session = None
+        session = watch = None
         try:
-            session = client_session(self.cfg, "hil run", START_TIMEOUT_S)
-            if self._ready(session):
-                self._play(session)
+            self._start_rig()
+            session = self._connect()
+            if session is not None:
+                watch = session.liveliness().declare_subscriber(
+                    self.keys.alive("*"), self._on_alive, history=True)
+                if self._await("gateway", session) and self._await("emulator", session):
+                    self._start_controller()
+                    if self._await("controller", session):
+                        self._play(session)
         finally:
             self._stop_all()
+            if watch is not None:
+                watch.undeclare()
             if session is not None:
                 session.close()
         return self.state
 
+    # -- processes ------------------------------------------------------------------------------
+
     def _spawn(self, name: str, *extra: str) -> Child:
         cmd = [sys.executable, "-m", "rig.cli.main", name, *self.base_args, *extra]
-        log = open(self.folder / "logs" / f"{name}.log", "a")  # noqa: SIM115 - child owns it
-        child = Child(name, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT),
-                      time.time())
+        log = self.folder / "logs" / f"{name}.log"
+        with log.open("a") as out:  # the child keeps its own copy of the descriptor
+            popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                     env={**os.environ, PARENT_ENV: str(os.getpid())})
+        child = Child(name, popen, time.time(), log)
         if name == "console":  # not preexec_fn: this process has threads (Zenoh) by now
             try:
-                os.setpriority(os.PRIO_PROCESS, child.popen.pid, BACKGROUND_NICE)
+                os.setpriority(os.PRIO_PROCESS, popen.pid, BACKGROUND_NICE)
             except OSError:
-                pass  # it already ended: nothing to yield
+                pass  # it already ended: the watch tells
         self.state.children.append(child)
         return child
 
@@ -109,40 +146,97 @@ class Orchestrator:
         self.state.controller_files.append((trace, summary))
         self._spawn("controller", "--quiet", "--trace", str(trace), "--summary", str(summary))
 
-    def _ready(self, session: Any) -> bool:
-        for name in ("gateway", "emulator"):
-            if not wait_alive(session, self.keys.alive(name), START_TIMEOUT_S):
-                print(f"error: hil run: the {name} did not come up (see {self.folder}/logs)",
-                      file=sys.stderr)
-                self.state.cut_short = True
-                return False
-        self._start_controller()
-        if not wait_alive(session, self.keys.alive("controller"), START_TIMEOUT_S):
-            print(f"error: hil run: the controller did not come up (see {self.folder}/logs)",
-                  file=sys.stderr)
-            self.state.cut_short = True
-            return False
-        return True
+    def _live(self) -> list[Child]:
+        return [c for c in self.state.children if not c.retired]
+
+    # -- watching -------------------------------------------------------------------------------
+
+    def _on_alive(self, sample: Any) -> None:
+        """A liveliness token appeared or went (Zenoh's thread)."""
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        put, gone = self._seen.get(name, (0.0, 0.0))
+        now = time.monotonic()
+        self._seen[name] = (put, now) if str(sample.kind).endswith("DELETE") else (now, gone)
+
+    def _silent(self, name: str) -> bool:
+        """Its token went after it last appeared (a restarted controller's token appears again)."""
+        put, gone = self._seen.get(name, (0.0, 0.0))
+        return gone > put
+
+    def _failed(self, ended_ok: tuple[str, ...] = ()) -> bool:
+        """True (the run cut short, the reason told) when a process it started has died or
+        stopped answering; a process in ``ended_ok`` may end, with exit status 0."""
+        for child in self._live():
+            code = child.popen.poll()
+            if code is None and child.name not in ended_ok and self._silent(child.name):
+                self._fail(child, "stopped answering (its liveliness token is gone)")
+                return True
+            if code is not None and not (code == 0 and child.name in ended_ok):
+                self._fail(child, f"ended with exit status {_status(code)}")
+                return True
+        return False
+
+    def _fail(self, child: Child, what: str) -> None:
+        at = "" if self.state.t0_wall is None else \
+            f" {time.time() - self.state.t0_wall:.1f} s into the scenario"
+        self._cut(f"the {child.name} {what}{at}")
+        tail = child.tail()
+        self.tell(f"hil run: {self.state.reason}; "
+                  + (f"the last lines of {child.log}:" if tail else f"{child.log} is empty"))
+        for line in tail:
+            self.tell(f"  {line}")
+        self._stop.set()
+
+    def _cut(self, reason: str) -> None:
+        if not self.state.cut_short:
+            self.state.cut_short, self.state.reason = True, reason
+
+    def _connect(self) -> Any:
+        """A session to the gateway once it listens (None when the run failed before)."""
+        end = time.monotonic() + START_TIMEOUT_S
+        while not (self._stop.is_set() or self._failed()):
+            try:
+                return client_session(self.cfg, "hil run", 1.0)
+            except LinkError as err:
+                if time.monotonic() > end:
+                    self.stop(f"the gateway is not reachable ({err})")
+        return None
+
+    def _await(self, name: str, session: Any) -> bool:
+        """Wait for ``alive/<name>`` while watching every process (False: the run failed)."""
+        end = time.monotonic() + START_TIMEOUT_S
+        while not (self._stop.is_set() or self._failed()):
+            if wait_alive(session, self.keys.alive(name), 0.25):
+                return True
+            if time.monotonic() > end:
+                self.stop(f"the {name} did not come up within {START_TIMEOUT_S:g} s "
+                          f"(see {self.folder / 'logs'})")
+        return False
+
+    # -- the scenario ---------------------------------------------------------------------------
 
     def _play(self, session: Any) -> None:
         console = self._spawn("console", "--script", self.scenario.name, "--log",
                               str(self.folder / "console.json"))
-        if not wait_alive(session, self.keys.alive("console"), START_TIMEOUT_S):
-            self.state.cut_short = True
+        if not self._await("console", session):
             return
         t0 = time.time()
         self.state.t0_wall = t0
         restarts = sorted((e for e in self.scenario.events if e.kind == "controller_restart"),
                           key=lambda e: e.at_s)
-        while console.popen.poll() is None and not self._stop.wait(0.05):
+        while console.popen.poll() is None and not self._stop.wait(POLL_S):
+            if self._failed(ended_ok=("console",)):
+                return
             t = time.time() - t0
             if restarts and restarts[0].at_s <= t:
                 self._restart_controller(restarts.pop(0).value, t)
             if self.progress:
                 self.progress(min(1.0, t / self.scenario.duration_s))
+        self._failed(ended_ok=("console",))
 
     def _restart_controller(self, down_s: float, at_s: float) -> None:
-        child = next(c for c in reversed(self.state.children) if c.name == "controller")
+        child = next(c for c in reversed(self._live()) if c.name == "controller")
+        child.retired = True
         child.popen.send_signal(signal.SIGKILL)
         child.popen.wait(STOP_TIMEOUT_S)
         self.state.restarts.append({"at_s": at_s, "kind": "controller_restart", "value": down_s})
@@ -159,3 +253,13 @@ class Orchestrator:
                 except subprocess.TimeoutExpired:
                     child.popen.kill()
                     child.popen.wait()
+
+
+def _status(code: int) -> str:
+    """An exit status as a user reads it: the code, or the signal that ended the process."""
+    if code < 0:
+        try:
+            return f"{code} ({signal.Signals(-code).name})"
+        except ValueError:
+            return str(code)
+    return str(code)

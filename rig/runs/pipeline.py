@@ -14,7 +14,7 @@ from rig.records import trace as tracefile
 from rig.runs import folder as run_folder
 from rig.runs.evaluate import evaluate_hil, evaluate_sil
 from rig.runs.orchestrator import Orchestrator
-from rig.runs.report import write_report
+from rig.runs.report import write_html, write_report
 from rig.runs.sil import simulate
 from rig.scenario import Scenario
 
@@ -58,10 +58,12 @@ def run_hil(scenario: Scenario, base_cfg: dict[str, Any], config_path: str,
     state = orchestrator.run()
     jsondoc.write(folder / "run.json", state.as_json())
     body, trace = evaluate_hil(folder, cfg, scenario, state)
+    jsondoc.write(folder / "metrics.json", body)
     if trace is not None:
         tracefile.write(folder / "trace.csv", trace)
         write_report(folder, body, trace, cfg)
-    jsondoc.write(folder / "metrics.json", body)
+    else:
+        write_html(folder / "report.html", body, [])
     return body, folder
 
 

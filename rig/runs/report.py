@@ -135,9 +135,10 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
     m = metrics
     verdict = "PASSED" if m.get("passed") else "FAILED"
     if m.get("cut_short"):
-        verdict += " — RUN CUT SHORT, figures cover what was recorded"
+        verdict = "INCOMPLETE — RUN CUT SHORT, figures cover what was recorded"
     parts = [f"<h1>{_e(m['scenario'])} ({_e(m.get('mode', ''))}): {verdict}</h1>",
              f"<p>{_e(m.get('description', ''))}</p>",
+             f"<p><b>Cut short:</b> {_e(m['reason'])}</p>" if m.get("reason") else "",
              _table("Expectations", ["metric", "op", "bound", "value", "ok"],
                     [[x["metric"], x["op"], x["bound"], x["value"], "✔" if x["ok"] else "✘"]
                      for x in m.get("expectations", [])]),
@@ -146,6 +147,10 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
                                                "error at 10 s [rad]"],
                     [[x["start_s"], x["target_rad"], x["motor_onset_s"], x["overshoot_pct"],
                       x["settling_5pct_s"], x["steady_state_error_rad"]] for x in m["moves"]]),
+             _table("Moves not completed (not scored)", ["start [s]", "target [rad]", "why"],
+                    [[x["start_s"], x["target_rad"], x["why"]]
+                     for x in m.get("incomplete_moves", [])]) if m.get("incomplete_moves")
+             else "",
              _table("Locks", ["estimate", "at [s]", "value", "truth", "error [%]"],
                     [[name, x["at_s"], x["value"], x["truth"], x["error_pct"]]
                      for name, locks in m["estimates"].items() for x in locks]),

@@ -1,0 +1,121 @@
+"""``hil run`` supervises its processes (rig.runs.orchestrator): one that dies ends the run at
+once, named, with the run folder still written and exit 3; killing ``hil run`` itself leaves
+nothing running. Real processes on the test's own port and endpoint; the figures (how long after
+the kill the run noticed and ended) are printed for the closing note, not bounded."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO
+from tests.nodes import endpoint_of
+
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
+SCENARIO_S = 34.0  # paper-nominal
+KILL_AT_S = 10.0
+
+
+def start_run(port: int, runs: Path, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "rig.cli.main", "run", "paper-nominal", "--runs", str(runs),
+           "--set", f"bus.port={port}", "--set", f"link.endpoint={endpoint_of(port)}", *extra]
+    return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (children, their children, ...), from /proc."""
+    parent_of = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    parent_of[int(entry)] = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, parent in parent_of.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def child_pid(run: subprocess.Popen, name: str, timeout_s: float = 60.0) -> int:
+    """The pid of ``hil NAME`` started by ``run``, once it is there."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        for pid in descendants(run.pid):
+            try:
+                cmd = open(f"/proc/{pid}/cmdline").read().split("\0")
+            except OSError:
+                continue
+            if "rig.cli.main" in cmd and name in cmd:
+                return pid
+        time.sleep(0.1)
+    pytest.fail(f"no hil {name} under hil run within {timeout_s} s")
+
+
+@pytest.mark.parametrize("name", ["gateway", "emulator", "controller", "console"])
+def test_a_process_killed_mid_run_ends_it_named_with_the_folder_written(name, port, tmp_path):
+    run = start_run(port, tmp_path)
+    try:
+        child_pid(run, "console")
+        time.sleep(KILL_AT_S)  # into the scenario (the console plays it from its start)
+        below = descendants(run.pid)
+        os.kill(child_pid(run, name), signal.SIGKILL)
+        killed = time.monotonic()
+        while any(alive(pid) for pid in below) and time.monotonic() < killed + 60:
+            time.sleep(0.05)
+        stopped_s = time.monotonic() - killed
+        _, err = run.communicate(timeout=120)
+        ended_s = time.monotonic() - killed
+    finally:
+        run.kill()
+    print(err)
+    assert run.returncode == 3, "incomplete"
+    assert f"hil run: the {name} ended with exit status -9 (SIGKILL)" in err
+    assert "Traceback" not in err
+    (folder,) = tmp_path.glob("paper-nominal-*")
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["cut_short"] and metrics["reason"].startswith(f"the {name} ended")
+    assert not metrics["passed"]
+    for made in ("trace.csv", "report.html", "bus.log", "run.json"):
+        assert (folder / made).stat().st_size > 0, made
+    scored = [m["start_s"] for m in metrics["moves"]]
+    assert all(start < KILL_AT_S for start in scored), "a move after the kill was scored"
+    assert not any(alive(pid) for pid in below), "nothing outlives the run"
+    print(f"KILL MATRIX {name}: every process stopped {stopped_s:.1f} s after the kill, hil run "
+          f"ended (evaluated, report written) {ended_s:.1f} s after it, exit "
+          f"{run.returncode}, files {sorted(p.name for p in folder.iterdir())}")
+    assert ended_s < SCENARIO_S - KILL_AT_S, "the run went on after the process died"
+
+
+def test_killing_hil_run_itself_leaves_nothing_running(port, tmp_path):
+    run = start_run(port, tmp_path)
+    try:
+        child_pid(run, "console")
+        time.sleep(3.0)
+        below = descendants(run.pid)
+        assert len(below) >= 5, "gateway, emulator, controller (and its fit worker), console"
+        run.kill()
+        run.wait(10)
+        time.sleep(2.0)
+        left = {pid for pid in below if alive(pid)}
+    finally:
+        run.kill()
+    assert not left, f"still running 2 s after hil run was killed: {sorted(left)}"
