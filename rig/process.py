@@ -63,6 +63,24 @@ def tune_for_realtime(priority: int = 0, all_threads: bool = False) -> list[str]
     return done
 
 
+class Interrupts:
+    """SIGINT and SIGTERM for a command that must keep its results: a signal is only noted
+    (``interrupted`` names the first one, None before); the work in progress polls it and stops
+    at its next step, and the results are still written."""
+
+    def __init__(self) -> None:
+        self.interrupted: str | None = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, number: int, _frame: object) -> None:
+        self.interrupted = self.interrupted or signal.Signals(number).name
+
+    def __call__(self) -> bool:
+        """True once a signal came."""
+        return self.interrupted is not None
+
+
 def stop_on_signals(stop: Callable[[], None]) -> None:
     """Call ``stop()`` (which must be safe in a signal handler) on SIGINT and SIGTERM."""
     for sig in (signal.SIGINT, signal.SIGTERM):

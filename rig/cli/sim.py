@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from rig import config, scenario
-from rig.cli.summary import print_run_summary
+from rig.cli.summary import INCOMPLETE, print_run_summary
+from rig.process import Interrupts
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -34,7 +35,12 @@ def run(args: argparse.Namespace) -> int:
 
     from rig.runs.pipeline import run_sil
 
-    body, folder = run_sil(scen, cfg, Path(args.runs), progress, not args.no_compare)
+    body, folder = run_sil(scen, cfg, Path(args.runs), progress, not args.no_compare,
+                           Interrupts())
     print("", file=sys.stderr)
     print_run_summary(body, folder)
+    if body.get("cut_short"):
+        print(f"hil sim: incomplete ({body['reason']}); what was simulated is in {folder}",
+              file=sys.stderr)
+        return INCOMPLETE
     return 0 if body["passed"] else 1

@@ -26,7 +26,7 @@ def evaluate_sil(result: SimResult, scenario: Scenario, mode: str = "sil") -> di
     of ``mode`` (``hil``: judge a SIL run as the bus run would be)."""
     body = M.compute(result.trace, result.locks, result.events, scenario, result.cfg,
                      result.restarts)
-    steps = result.step_us
+    steps = result.step_us if result.step_us.size else np.full(1, np.nan)
     body["timing"] = {"controller_step_p50_us": float(np.percentile(steps, 50)),
                       "controller_step_p99_us": float(np.percentile(steps, 99)),
                       "controller_step_max_us": float(steps.max()),

@@ -9,6 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rig.process import Interrupts
 from rig.records import jsondoc
 from rig.records import trace as tracefile
 from rig.runs import folder as run_folder
@@ -20,16 +21,25 @@ from rig.scenario import Scenario
 
 
 def run_sil(scenario: Scenario, base_cfg: dict[str, Any], root: Path = run_folder.RUNS,
-            progress: Callable[[str, float], None] | None = None,
-            compare: bool = True) -> tuple[dict[str, Any], Path]:
-    """Run ``scenario`` (and its [compare] variant) in SIL; write and return its run folder."""
+            progress: Callable[[str, float], None] | None = None, compare: bool = True,
+            interrupts: Interrupts | None = None) -> tuple[dict[str, Any], Path]:
+    """Run ``scenario`` (and its [compare] variant) in SIL; write and return its run folder.
+    With ``interrupts``, a signal stops the simulation at its next tick: the run is then cut
+    short and the comparison left out; the results are written whatever comes."""
     cfg = scenario.config(base_cfg)
-    main = simulate(cfg, scenario, (lambda f: progress("run", f)) if progress else None)
+    stop = interrupts or (lambda: False)
+    main = simulate(cfg, scenario, (lambda f: progress("run", f)) if progress else None,
+                    stop=stop)
     body = {"mode": "sil", "description": scenario.description, **evaluate_sil(main, scenario)}
     other, label = None, _label(scenario.compare)
-    if compare and scenario.compare:
+    if compare and scenario.compare and not (main.cut_short or stop()):
         other = simulate(scenario.config(base_cfg, scenario.compare), scenario,
-                         (lambda f: progress("comparison", f)) if progress else None)
+                         (lambda f: progress("comparison", f)) if progress else None, stop=stop)
+        other = None if other.cut_short else other
+    if main.cut_short or stop():
+        why = interrupts.interrupted if interrupts and interrupts.interrupted else "Ctrl-C"
+        body.update(cut_short=True, reason=f"interrupted by {why}", passed=False)
+    if other is not None:
         o = evaluate_sil(other, scenario)
         body["comparison"] = {"label": label, "overrides": scenario.compare,
                               "summary": o["summary"], "moves": o["moves"],

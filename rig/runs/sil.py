@@ -53,10 +53,14 @@ class SimResult:
     restarts: list[dict[str, Any]] = field(default_factory=list)
     cfg: dict[str, Any] = field(repr=False, default_factory=dict)
     core: ControllerCore | None = field(repr=False, default=None)  # the controller at the end
+    cut_short: bool = False  # interrupted (Ctrl-C) before the scenario's end
 
     @property
     def realtime_factor(self) -> float:
-        return self.trace["t_s"][-1] / self.wall_s if self.wall_s > 0 else float("inf")
+        t = self.trace["t_s"]
+        if t.size == 0:
+            return 0.0
+        return t[-1] / self.wall_s if self.wall_s > 0 else float("inf")
 
 
 class HostStalls:
@@ -115,10 +119,13 @@ class _Rig:
 
 def simulate(cfg: dict[str, Any], scenario: Scenario,
              progress: Callable[[float], None] | None = None, inline_fit: bool = True,
-             on_tick: Callable[[int, ControllerCore], None] | None = None) -> SimResult:
+             on_tick: Callable[[int, ControllerCore], None] | None = None,
+             stop: Callable[[], bool] = lambda: False) -> SimResult:
     """Run ``scenario`` with configuration ``cfg`` (scenario overrides already applied).
     ``inline_fit=False`` leaves the delay fits to ``on_tick(k, core)``, which is called after
-    each tick's controller step (as the bus controller runs them beside its loop)."""
+    each tick's controller step (as the bus controller runs them beside its loop). ``stop()``
+    true, or Ctrl-C, ends the run at that tick: the result holds what was simulated
+    (``cut_short``)."""
     for i, event in enumerate(scenario.events):
         if event.kind not in SIL_EVENTS:
             raise ScenarioError(f"scenario {scenario.name}", f"events[{i}].kind", event.kind,
@@ -141,38 +148,45 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     sensors = (0.0, 0.0)
     clock = time.perf_counter_ns
     start = time.perf_counter()
-    for k in range(n):
-        now = k * TS_S
-        while pending and pending[0].at_s <= now + 1e-12:
-            log.append(_apply(pending.pop(0), k, rig, forward, back))
-        back.push(k, rig.sense())
-        arrived = back.pop_due(k)
-        r = reference[k]
-        t0 = clock()
-        if arrived:
-            sensors = arrived[-1]
-            u = core.step(r, *sensors)
-        else:
-            u = core.coast()
-        step_ns[k] = clock() - t0
-        if on_tick is not None:
-            on_tick(k, core)
-        forward.push(k, u, lead=lead)
-        if not stalls.holds(k):
-            for due, set_point in forward.pop_released(k):
-                rig.set_points.push(k, round(due), set_point)
-        plant = rig.plant
-        row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
-               plant.theta_t)
-        applied = rig.advance(now, rig.set_points.take(k))
-        rows.append((*row, applied, *core.trace_row(), (forward.delay + back.delay) * TS_S,
-                     plant.params.payload_kg, rig.drive.state))
-        if progress and k % 5000 == 0:
-            progress(k / n)
+    cut_short = False
+    try:
+        for k in range(n):
+            if stop():
+                cut_short = True
+                break
+            now = k * TS_S
+            while pending and pending[0].at_s <= now + 1e-12:
+                log.append(_apply(pending.pop(0), k, rig, forward, back))
+            back.push(k, rig.sense())
+            arrived = back.pop_due(k)
+            r = reference[k]
+            t0 = clock()
+            if arrived:
+                sensors = arrived[-1]
+                u = core.step(r, *sensors)
+            else:
+                u = core.coast()
+            step_ns[k] = clock() - t0
+            if on_tick is not None:
+                on_tick(k, core)
+            forward.push(k, u, lead=lead)
+            if not stalls.holds(k):
+                for due, set_point in forward.pop_released(k):
+                    rig.set_points.push(k, round(due), set_point)
+            plant = rig.plant
+            row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
+                   plant.theta_t)
+            applied = rig.advance(now, rig.set_points.take(k))
+            rows.append((*row, applied, *core.trace_row(), (forward.delay + back.delay) * TS_S,
+                         plant.params.payload_kg, rig.drive.state))
+            if progress and k % 5000 == 0:
+                progress(k / n)
+    except KeyboardInterrupt:  # Ctrl-C: what was simulated so far is evaluated
+        cut_short = True
     wall = time.perf_counter() - start
     return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
-                     step_ns / 1e3, wall, restarts=list(core.restart_events), cfg=cfg,
-                     core=core)
+                     step_ns[:len(rows)] / 1e3, wall, restarts=list(core.restart_events),
+                     cfg=cfg, core=core, cut_short=cut_short)
 
 
 def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:

@@ -119,3 +119,47 @@ def test_killing_hil_run_itself_leaves_nothing_running(port, tmp_path):
     finally:
         run.kill()
     assert not left, f"still running 2 s after hil run was killed: {sorted(left)}"
+
+
+def test_metrics_of_a_trace_cut_short_score_only_the_moves_it_holds():
+    """A trace that ends 15 s into paper-nominal (a process died, Ctrl-C): the first move is
+    scored, the two after it are listed as not completed, nothing indexes past the trace."""
+    from rig import config, scenario
+    from rig.runs import metrics
+    from rig.runs.sil import simulate
+
+    scen = scenario.load("paper-nominal")
+    result = simulate(scen.config(config.load(REPO / "hil.toml")), scen)
+    cut = {name: column[:round(15.0 / 0.002)] for name, column in result.trace.items()}
+    body = metrics.compute(cut, result.locks, result.events, scen, result.cfg, result.restarts)
+    assert [m["start_s"] for m in body["moves"]] == [1.0]
+    assert [m["start_s"] for m in body["incomplete_moves"]] == [12.0, 23.0]
+    figures = metrics.summary(body)
+    checked = metrics.check(scen.expectations, figures, "sil")
+    assert all(x["ok"] for x in checked if x["metric"].startswith(("omega", "tau")))
+
+
+def test_a_sil_run_stopped_by_a_signal_keeps_what_was_simulated(tmp_path):
+    """The signal handler's flag (rig.process.Interrupts) stops the simulation at its next tick;
+    the folder holds the partial run, cut short, without the comparison run."""
+    from rig import config, scenario
+    from rig.runs.pipeline import run_sil
+
+    class StopAt:
+        def __init__(self, ticks: int) -> None:
+            self.left, self.interrupted = ticks, None
+
+        def __call__(self) -> bool:
+            self.left -= 1
+            if self.left < 0:
+                self.interrupted = "SIGINT"
+            return self.interrupted is not None
+
+    scen = scenario.load("payload-change")
+    body, folder = run_sil(scen, config.load(REPO / "hil.toml"), tmp_path,
+                           interrupts=StopAt(round(14.0 / 0.002)))
+    assert body["cut_short"] and body["reason"] == "interrupted by SIGINT"
+    assert not body["passed"] and "comparison" not in body
+    assert [m["start_s"] for m in body["moves"]] == [1.0]
+    for made in ("metrics.json", "trace.csv", "report.html"):
+        assert (folder / made).stat().st_size > 0
