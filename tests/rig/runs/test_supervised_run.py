@@ -163,3 +163,45 @@ def test_a_sil_run_stopped_by_a_signal_keeps_what_was_simulated(tmp_path):
     assert [m["start_s"] for m in body["moves"]] == [1.0]
     for made in ("metrics.json", "trace.csv", "report.html"):
         assert (folder / made).stat().st_size > 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_run_keeps_its_results(sig, port, tmp_path):
+    run = start_run(port, tmp_path)
+    try:
+        child_pid(run, "console")
+        time.sleep(KILL_AT_S)
+        below = descendants(run.pid)
+        run.send_signal(sig)
+        _, err = run.communicate(timeout=120)
+    finally:
+        run.kill()
+    assert run.returncode == 3 and "Traceback" not in err
+    (folder,) = tmp_path.glob("paper-nominal-*")
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["cut_short"] and metrics["reason"] == f"interrupted by {sig.name}"
+    for made in ("trace.csv", "report.html", "bus.log", "truth.csv"):
+        assert (folder / made).stat().st_size > 0, made
+    assert not any(alive(pid) for pid in below)
+
+
+def test_a_start_up_failure_is_told_at_once_with_the_child_s_own_error(port, tmp_path):
+    """The link endpoint's port is taken: the gateway says so and exits; hil run reports that
+    line as soon as it exits (it used to wait 30 s, then print a traceback)."""
+    import socket
+
+    host, busy = endpoint_of(port).removeprefix("tcp/").split(":")
+    with socket.socket() as taken:
+        taken.bind((host, int(busy)))
+        taken.listen()
+        start = time.monotonic()
+        run = start_run(port, tmp_path)
+        _, err = run.communicate(timeout=60)
+        told_s = time.monotonic() - start
+    print(err, f"told after {told_s:.1f} s")
+    assert run.returncode == 3 and "Traceback" not in err
+    assert "hil run: the gateway ended with exit status 1" in err
+    assert "error: gateway: cannot listen on" in err and "Address already in use" in err
+    (folder,) = tmp_path.glob("paper-nominal-*")
+    assert json.loads((folder / "metrics.json").read_text())["cut_short"]
+    assert (folder / "report.html").stat().st_size > 0
