@@ -48,8 +48,14 @@ MISSING = _Missing()
 """The value of a key that is not there."""
 
 
+class Bare(str):
+    """A description shown as it is in place of a value, e.g. ``(table)``."""
+
+
 def show(value: object) -> str:
     """A value as a user wrote it in TOML."""
+    if isinstance(value, Bare):
+        return str(value)
     if isinstance(value, str):
         return f'"{value}"'
     if isinstance(value, bool):

@@ -29,8 +29,8 @@ class FaultKind:
     """One fault: ``name`` (``hil fault NAME``, key ``fault/NAME``), its value ``field`` (unit in
     the name) within [low, high] (inclusive; ``whole``: a count), the ``owner`` that applies it
     (GATEWAY, EMULATOR, SENDER of the frame, or RUN for ``hil run`` itself), its scenario event
-    kind (None: not scriptable), the hil.toml key it changes and the unit suffixes the command
-    line accepts after the number."""
+    kind (every kind is scriptable; ``corrupt`` events name their frame), the hil.toml key it
+    changes and the unit suffixes the command line accepts after the number."""
 
     name: str
     field: str
@@ -83,20 +83,20 @@ class FaultValueError(InputError):
 
 KINDS: dict[str, FaultKind] = {k.name: k for k in (
     FaultKind("delay", "delay_s", 0.0, 5.0, GATEWAY, "delay", "link.forward_delay_s", ("s",)),
-    FaultKind("return-delay", "return_delay_s", 0.0, 5.0, GATEWAY, None, "link.return_delay_s",
-              ("s",)),
+    FaultKind("return-delay", "return_delay_s", 0.0, 5.0, GATEWAY, "return_delay",
+              "link.return_delay_s", ("s",)),
     FaultKind("link-cut", "cut_s", 0.001, 60.0, GATEWAY, "link_cut", None, ("s",)),
-    FaultKind("jitter", "jitter_s", 0.0, 0.5, GATEWAY, None, "link.jitter_s", ("s",)),
-    FaultKind("loss", "loss", 0.0, 1.0, GATEWAY, None, "link.loss"),
+    FaultKind("jitter", "jitter_s", 0.0, 0.5, GATEWAY, "jitter", "link.jitter_s", ("s",)),
+    FaultKind("loss", "loss", 0.0, 1.0, GATEWAY, "loss", "link.loss"),
     FaultKind("payload", "payload_kg", 0.001, 10.0, EMULATOR, "payload", "plant.payload_kg",
               ("kg",)),
     FaultKind("gauge-offset", "offset_nm", -5.0, 5.0, EMULATOR, "gauge_offset", "gauge.offset_nm",
               TORQUE),
     FaultKind("gauge-drift", "drift_nm_per_s", -1.0, 1.0, EMULATOR, "gauge_drift",
               "gauge.drift_nm_per_s", ("/s", *(f"{t}/s" for t in TORQUE))),
-    FaultKind("gauge-noise", "noise_std_nm", 0.0, 1.0, EMULATOR, None, "gauge.noise_std_nm",
-              TORQUE),
-    FaultKind("corrupt", "count", 1, 10_000, SENDER, whole=True),
+    FaultKind("gauge-noise", "noise_std_nm", 0.0, 1.0, EMULATOR, "gauge_noise",
+              "gauge.noise_std_nm", TORQUE),
+    FaultKind("corrupt", "count", 1, 10_000, SENDER, "corrupt", whole=True),
     FaultKind("controller-restart", "down_s", 0.0, 60.0, RUN, "controller_restart"),
 )}
 COMMANDS = tuple(name for name, kind in KINDS.items() if kind.command)

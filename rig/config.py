@@ -150,9 +150,8 @@ def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(source, "(file)", str(path), f"not valid TOML: {err}") from None
     _resolve_paths(data, path.resolve().parent)
-    for item in overrides:
-        apply_override(data, item)
-    validate(data, source)
+    given = [apply_override(data, item) for item in overrides]
+    validate(data, source, frozenset(given))
     _resolve_paths(data, Path.cwd())
     return data
 
@@ -180,14 +179,15 @@ def parse_override(item: str) -> tuple[str, Any]:
     return key, value
 
 
-def apply_override(data: dict[str, Any], item: str) -> None:
-    """Apply one ``KEY=VALUE`` override (:func:`parse_override`)."""
+def apply_override(data: dict[str, Any], item: str) -> str:
+    """Apply one ``KEY=VALUE`` override (:func:`parse_override`); returns its key."""
     key, value = parse_override(item)
     *sections, leaf = key.split(".")
     node = data
     for name in sections:
         node = node.setdefault(name, {})
     node[leaf] = value
+    return key
 
 
 def parse_value(text: str) -> Any:
@@ -198,8 +198,10 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def validate(data: dict[str, Any], source: str = "hil.toml") -> None:
-    """Check types, ranges and choices of every key; reject unknown and missing keys."""
+def validate(data: dict[str, Any], source: str = "hil.toml",
+             given: frozenset[str] = frozenset()) -> None:
+    """Check types, ranges and choices of every key; reject unknown and missing keys. An error
+    in a key of ``given`` (set with --set) names ``--set`` as its source."""
     flat = dict(_flatten(data))
     for key, value in flat.items():
         if key not in RULES:
@@ -208,7 +210,7 @@ def validate(data: dict[str, Any], source: str = "hil.toml") -> None:
         value = flat.get(key, MISSING)
         if value is MISSING:
             raise ConfigError(source, key, MISSING, "missing key")
-        _set(data, key, _check(source, key, value, kind, rule))
+        _set(data, key, _check("--set" if key in given else source, key, value, kind, rule))
     _check_together(source, data)
 
 

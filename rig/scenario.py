@@ -12,13 +12,15 @@ Errors (ScenarioError) name the file, the key and the rule, like the configurati
 
 from __future__ import annotations
 
+import difflib
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocol.errors import ScenarioError
-from protocol.faults import EVENTS
+from protocol.errors import MISSING, Bare, ScenarioError
+from protocol.faults import EVENTS, owner
 from rig import config
 
 SCENARIO_DIR = Path("scenarios")
@@ -60,9 +62,12 @@ class Move:
 
 @dataclass(frozen=True)
 class Event:
+    """A timed fault (protocol.faults: ``kind`` is its scenario event name)."""
+
     at_s: float
     kind: str
     value: float
+    frame_id: int | None = None  # corrupt: the frame to corrupt
 
 
 MODES = ("both", "sil", "hil")
@@ -111,6 +116,14 @@ class Scenario:
         merged = {**self.overrides, **(extra or {})}
         return [f"{key}={_toml(value)}" for key, value in merged.items()]
 
+    def require_expectations(self, mode: str) -> None:
+        """A run of this scenario in ``mode`` must be able to fail: ScenarioError when no
+        expectation applies to it (the caller skips this for ``--no-expectations``)."""
+        if not any(e.applies(mode) for e in self.expectations):
+            raise ScenarioError(f"scenario {self.name}", "expect", Bare("(none)"),
+                                f"no expectation for {mode}: nothing can pass or fail; add "
+                                "[[expect]] bounds, or run it with --no-expectations")
+
     def reference(self, t_s: float) -> float:
         """Operator tip reference at ``t_s`` [rad]."""
         r = 0.0
@@ -150,33 +163,67 @@ def find(name_or_path: str) -> Path:
     raise ScenarioError("scenario", "name", name_or_path, f"no such scenario (known: {known})")
 
 
+TABLES: dict[str, tuple[str, ...] | None] = {
+    "scenario": ("name", "description", "duration_s"),
+    "config": None, "compare": None,  # hil.toml keys (rig.config.RULES)
+    "moves": ("at_s", "to_rad", "duration_s", "shape"),
+    "events": ("at_s", "kind", "value", "frame_id"),
+    "expect": ("metric", "op", "bound", "mode"),
+}
+"""The tables of a scenario file and their keys; anything else is an error."""
+ARRAYS = ("moves", "events", "expect")
+TABLE = Bare("(table)")
+
+
 def load(name_or_path: str) -> Scenario:
-    """Parse and validate a scenario file."""
+    """Parse and validate a scenario file (strictly: an unknown table or key is an error)."""
     path = find(name_or_path)
     src = path.name
     try:
         data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ScenarioError(src, "(file)", str(path), f"not valid TOML: {err}") from None
+    _check_layout(src, data)
     head = data.get("scenario", {})
     duration = _number(src, "scenario.duration_s", head.get("duration_s"), lo=0.1)
     moves = tuple(_move(src, i, m, duration) for i, m in enumerate(data.get("moves", [])))
     events = tuple(_event(src, i, e, duration) for i, e in enumerate(data.get("events", [])))
     expectations = tuple(_expect(src, i, e) for i, e in enumerate(data.get("expect", [])))
-    for section in ("config", "compare"):
-        for key in data.get(section, {}):
-            if key not in config.RULES:
-                raise ScenarioError(src, f"{section}.{key}", data[section][key], "unknown key")
     return Scenario(name=head.get("name", path.stem), description=head.get("description", ""),
                     duration_s=duration, overrides=dict(data.get("config", {})),
                     compare=dict(data.get("compare", {})), moves=moves, events=events,
                     expectations=expectations)
 
 
+def _check_layout(src: str, data: dict[str, Any]) -> None:
+    """Only TABLES, each with its own keys; [[moves]], [[events]] and [[expect]] are arrays."""
+    for table, body in data.items():
+        if table not in TABLES:
+            raise ScenarioError(src, table, TABLE, "unknown table" + _hint(table, TABLES))
+        rows = body if table in ARRAYS else [body]
+        if not isinstance(body, list if table in ARRAYS else dict) or not all(
+                isinstance(row, dict) for row in rows):
+            form = f"[[{table}]]" if table in ARRAYS else f"[{table}]"
+            raise ScenarioError(src, table, TABLE, f"must be written {form}")
+        allowed = TABLES[table] or config.RULES
+        for i, row in enumerate(rows):
+            for key, value in row.items():
+                if key not in allowed:
+                    where = f"{table}[{i}].{key}" if table in ARRAYS else f"{table}.{key}"
+                    raise ScenarioError(src, where, value, "unknown key" + _hint(key, allowed))
+
+
+def _hint(name: str, known: Any) -> str:
+    close = difflib.get_close_matches(name, list(known), n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
 def _number(src: str, key: str, value: Any, lo: float | None = None,
             hi: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(src, key, "(missing)" if value is None else value, "must be a number")
+        raise ScenarioError(src, key, MISSING if value is None else value, "must be a number")
+    if not math.isfinite(value):
+        raise ScenarioError(src, key, value, "must be a finite number")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise ScenarioError(src, key, value, f"must be in [{lo:g}, {hi:g}]" if hi is not None
                           else f"must be >= {lo:g}")
@@ -204,8 +251,18 @@ def _event(src: str, i: int, e: dict[str, Any], duration: float) -> Event:
     problem = fault.problem(value)
     if problem:
         raise ScenarioError(src, f"{key}.value", value, f"{fault.field} {problem}")
+    frame_id = e.get("frame_id")
+    if (frame_id is None) != (fault.name != "corrupt"):
+        raise ScenarioError(src, f"{key}.frame_id", MISSING if frame_id is None else frame_id,
+                            "a corrupt event needs one (e.g. 0x181), no other event takes it")
+    if frame_id is not None:
+        try:
+            owner("corrupt", frame_id)
+        except (KeyError, TypeError):
+            raise ScenarioError(src, f"{key}.frame_id", frame_id,
+                                "must be a frame id of the DBC") from None
     return Event(at_s=_number(src, f"{key}.at_s", e.get("at_s"), 0.0, duration), kind=kind,
-                 value=value)
+                 value=value, frame_id=frame_id)
 
 
 def _expect(src: str, i: int, e: dict[str, Any]) -> Expectation:
@@ -213,7 +270,7 @@ def _expect(src: str, i: int, e: dict[str, Any]) -> Expectation:
     metric, op = e.get("metric"), e.get("op")
     if metric not in METRICS:
         raise ScenarioError(src, f"{key}.metric", metric,
-                            "unknown metric (see rig.scenario.METRICS)")
+                            "unknown metric (see rig.scenario.METRICS)" + _hint(metric, METRICS))
     if op not in OPS:
         raise ScenarioError(src, f"{key}.op", op, "must be one of " + ", ".join(OPS))
     mode = e.get("mode", "both")

@@ -18,6 +18,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default="paper-nominal",
                    help="scenario name (scenarios/NAME.toml) or file (default paper-nominal)")
     p.add_argument("--runs", default="runs", metavar="DIR", help="where run folders go")
+    p.add_argument("--no-expectations", action="store_true",
+                   help="run a scenario without expectations (it passes when it completes)")
     p.set_defaults(func=run)
 
 
@@ -28,6 +30,8 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.scenario)
+    if not args.no_expectations:
+        scen.require_expectations("hil")
     scen.config(cfg)  # validate the scenario's overrides before starting anything
     holder: list[Any] = []
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -18,6 +18,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default="paper-nominal",
                    help="scenario name (scenarios/NAME.toml) or file (default paper-nominal)")
     p.add_argument("--runs", default="runs", metavar="DIR", help="where run folders go")
+    p.add_argument("--no-expectations", action="store_true",
+                   help="run a scenario without expectations (it passes when it completes)")
     p.add_argument("--no-compare", action="store_true", help="skip the [compare] run")
     p.set_defaults(func=run)
 
@@ -25,6 +27,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.scenario)
+    if not args.no_expectations:
+        scen.require_expectations("sil")
     # --set wins over the scenario's [config] (as in hil run, where it comes last)
     cli = dict(config.parse_override(item) for item in args.overrides)
     scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})

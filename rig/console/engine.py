@@ -99,7 +99,7 @@ def play(console: Console, scenario: Scenario, stop: Callable[[], bool] = lambda
             break
         while events and events[0].at_s <= t:
             ev = events.pop(0)
-            console.fault(EVENTS[ev.kind].name, ev.value)
+            console.fault(EVENTS[ev.kind].name, ev.value, ev.frame_id)
             console.state.note("event", event=ev.kind, value=ev.value, at_s=ev.at_s)
             if on_event:
                 on_event({"at_s": ev.at_s, "kind": ev.kind, "value": ev.value})

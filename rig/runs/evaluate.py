@@ -52,8 +52,8 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     if t0 is None or not (folder / "truth.csv").exists():
         return nothing, None
     acks = [e for e in console.get("log", []) if e.get("kind") == "fault"]
-    delays = [(a["effective_wall_s"] - t0, a["value"]) for a in acks
-              if a.get("fault") == "delay" and a.get("effective_wall_s")]
+    delays = [(a["effective_wall_s"] - t0, a["fault"], a["value"]) for a in acks
+              if a.get("fault") in ("delay", "return-delay") and a.get("effective_wall_s")]
     files = [trace for trace, _ in state.controller_files]
     trace = merge.merge(folder, cfg, files, t0, scenario.duration_s, delays)
     if len(trace["t_s"]) == 0:

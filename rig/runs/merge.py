@@ -30,8 +30,10 @@ CONTROLLER_COLUMNS["controller_step_us"] = "step_us"
 
 
 def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wall: float,
-          duration_s: float, delay_changes: list[tuple[float, float]]) -> dict[str, np.ndarray]:
-    """Per-tick trace over [0, duration] of scenario time; delay_changes: (t_s, forward s)."""
+          duration_s: float, delay_changes: list[tuple[float, str, float]]
+          ) -> dict[str, np.ndarray]:
+    """Per-tick trace over [0, duration] of scenario time; delay_changes: (t [s], "delay" or
+    "return-delay", the new delay [s]) as the gateway applied them."""
     truth = tickcsv.read(folder / "truth.csv")
     t = truth["wall_s"] - t0_wall
     keep = (t >= 0) & (t <= duration_s)
@@ -83,12 +85,14 @@ def _fill_forward(out: dict[str, np.ndarray], names: tuple[str, ...]) -> None:
         out[name] = np.where(idx >= 0, x[np.maximum(idx, 0)], np.nan)
 
 
-def _round_trip(t: np.ndarray, cfg: dict[str, Any], changes: list[tuple[float, float]]
-                ) -> np.ndarray:
-    forward = np.full(len(t), cfg["link"]["forward_delay_s"])
-    for at, value in sorted(changes):
-        forward[t >= at] = value
-    return forward + cfg["link"]["return_delay_s"] + TS_S
+def _round_trip(t: np.ndarray, cfg: dict[str, Any],
+                changes: list[tuple[float, str, float]]) -> np.ndarray:
+    """The true round trip at each time: forward + return delay + one tick of transport."""
+    delay = {"delay": np.full(len(t), cfg["link"]["forward_delay_s"]),
+             "return-delay": np.full(len(t), cfg["link"]["return_delay_s"])}
+    for at, kind, value in sorted(changes):
+        delay[kind][t >= at] = value
+    return delay["delay"] + delay["return-delay"] + TS_S
 
 
 def events_from_trace(rows: dict[str, np.ndarray], kind: str) -> list[dict]:

@@ -23,7 +23,9 @@ from rig.scenario import Scenario
 STEADY_AFTER_S = 10.0
 STEADY_WINDOW_S = 1.0
 COMPLETE_SLACK_S = 0.5  # a move whose window ends this much after the recorded trace is complete
-WINDOW_EVENTS = ("payload", "delay", "link_cut", "controller_restart")
+CHANGES = ("payload", "delay", "return_delay")
+"""Plant and link changes the controller must identify again."""
+WINDOW_EVENTS = (*CHANGES, "link_cut", "controller_restart")
 ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
 COMPANION = {"omega": "k", "tau": "mu"}  # locked together with the main estimate
 
@@ -54,7 +56,7 @@ def ripple_growth(trace: dict[str, np.ndarray], events: list[dict], moves: list[
     that over the 1 s starting 0.5 s after the event (> 1: the oscillation grows)."""
     t, tip = trace["t_s"], trace["theta_t_rad"]
     out = []
-    for ev in (e for e in events if e["kind"] in ("payload", "delay") and t.size):
+    for ev in (e for e in events if e["kind"] in CHANGES and t.size):
         later = [m["start_s"] for m in moves if m["start_s"] > ev["at_s"]]
         end = later[0] if later else float(t[-1])
         early = tip[(t >= ev["at_s"] + 0.5) & (t < ev["at_s"] + 1.5)]
@@ -201,7 +203,7 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
     out["moves.steady_state_error_rad_max"] = _max(abs(m["steady_state_error_rad"])
                                                    for m in moves)
     out["moves.final_ripple_rad_max"] = _max(m["final_ripple_rad"] for m in moves)
-    relevant = [e for e in events if e["kind"] in ("payload", "delay")]
+    relevant = [e for e in events if e["kind"] in CHANGES]
     out["events.move_settling_s_max"] = _max(
         next((m["settling_5pct_s"] for m in moves if m["start_s"] >= e["at_s"]), None)
         for e in relevant)
@@ -223,7 +225,7 @@ def _tuned_moves(moves: list[dict], est: dict[str, list], events: list[dict]) ->
     """Moves made with a model identified on the present plant: after the first locks of both
     omega and tau, and with both locked again since the last plant or link event."""
     locks = sorted(lk["at_s"] for name in ("omega", "tau") for lk in est[name])
-    changes = [e["at_s"] for e in events if e["kind"] in ("payload", "delay")]
+    changes = [e["at_s"] for e in events if e["kind"] in CHANGES]
     out = []
     for m in moves:
         before = [c for c in changes if c < m["start_s"]]

@@ -16,6 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rig.runs.metrics import CHANGES  # noqa: E402
+
 Trace = dict[str, np.ndarray]
 
 
@@ -74,7 +76,7 @@ def adaptation_windows(events: list[dict[str, Any]], moves: list[dict[str, Any]]
                        ) -> list[dict[str, Any]]:
     """What the adaptation figure centres on: each payload change and delay jump; in a scenario
     without them (paper-nominal), each move, where the estimators identify and retune."""
-    changes = [e for e in events if e["kind"] in ("payload", "delay")]
+    changes = [e for e in events if e["kind"] in CHANGES]
     return changes or [{"at_s": m["start_s"], "kind": "move", "value": m["target_rad"]}
                        for m in moves]
 

@@ -37,7 +37,8 @@ RECORDED = (
 )
 DERIVED = ("omega_truth", "k_truth", "mu_truth")
 COLUMNS = RECORDED + DERIVED
-SIL_EVENTS = ("payload", "delay", "gauge_offset", "gauge_drift", "link_cut")
+SIL_EVENTS = ("payload", "delay", "return_delay", "gauge_offset", "gauge_drift", "gauge_noise",
+              "link_cut")
 
 
 @dataclass
@@ -206,6 +207,8 @@ def _apply(event: Event, k: int, rig: _Rig, forward: DelayLine, back: DelayLine)
     name = EVENTS[event.kind].name
     if name == "delay":
         forward.delay = round(event.value / TS_S) + 1
+    elif name == "return-delay":
+        back.delay = round(event.value / TS_S)
     elif name == "link-cut":
         forward.cut(k, round(event.value / TS_S))
         back.cut(k, round(event.value / TS_S))

@@ -25,10 +25,10 @@ def test_faults_go_to_the_process_that_owns_them():
         owner("corrupt", 0x999)
 
 
-def test_every_scenario_event_but_a_process_kill_is_a_fault_hil_fault_can_send():
-    assert set(EVENTS) == {"payload", "delay", "gauge_offset", "gauge_drift", "link_cut",
-                           "controller_restart"}
+def test_every_fault_hil_fault_can_send_can_be_scripted_and_a_process_kill_too():
+    assert {kind.name for kind in EVENTS.values() if kind.command} == set(COMMANDS)
     assert [e for e, kind in EVENTS.items() if not kind.command] == ["controller_restart"]
+    assert all(event == kind.name.replace("-", "_") for event, kind in EVENTS.items())
     assert "controller-restart" not in COMMANDS and "corrupt" in COMMANDS
 
 

@@ -16,13 +16,13 @@ def test_defaults_load_and_every_rule_has_a_default():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("plant.payload_kg=-1", "hil.toml: plant.payload_kg = -1: must be in [0.001, 10]"),
-    ("plant.payload_kg=inf", "hil.toml: plant.payload_kg = inf: must be a finite number"),
-    ("plant.length_m=nan", "hil.toml: plant.length_m = nan: must be a finite number"),
-    ("bus.interface=can", 'hil.toml: bus.interface = "can": must be one of'),
-    ("bus.port=80", "hil.toml: bus.port = 80: must be in [1024, 65535]"),
-    ("link.loss=1.5", "hil.toml: link.loss = 1.5: must be in [0, 1]"),
-    ("smith.adaptive=1", "hil.toml: smith.adaptive = 1: must be true or false"),
+    ("plant.payload_kg=-1", "--set: plant.payload_kg = -1: must be in [0.001, 10]"),
+    ("plant.payload_kg=inf", "--set: plant.payload_kg = inf: must be a finite number"),
+    ("plant.length_m=nan", "--set: plant.length_m = nan: must be a finite number"),
+    ("bus.interface=can", '--set: bus.interface = "can": must be one of'),
+    ("bus.port=80", "--set: bus.port = 80: must be in [1024, 65535]"),
+    ("link.loss=1.5", "--set: link.loss = 1.5: must be in [0, 1]"),
+    ("smith.adaptive=1", "--set: smith.adaptive = 1: must be true or false"),
     ("plant.mass=3", "--set: plant.mass = 3: unknown key"),
 ])
 def test_bad_values_name_key_value_and_rule(override, message):
@@ -47,7 +47,7 @@ def test_cli_prints_one_line_and_exits_2():
                            "--set", "plant.payload_kg=-1"], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "error: hil.toml: plant.payload_kg = -1: must be in [0.001, 10]"
+    assert proc.stderr.strip() == "error: --set: plant.payload_kg = -1: must be in [0.001, 10]"
     assert "Traceback" not in proc.stderr
 
 
