@@ -147,7 +147,9 @@ def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict
     except FileNotFoundError:
         rule = "file not found (use --config FILE)"
         raise ConfigError(source, "(file)", str(path), rule) from None
-    except tomllib.TOMLDecodeError as err:
+    except IsADirectoryError:
+        raise ConfigError(source, "(file)", str(path), "is a folder, not a file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(source, "(file)", str(path), f"not valid TOML: {err}") from None
     _resolve_paths(data, path.resolve().parent)
     given = [apply_override(data, item) for item in overrides]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from controller.identify import IdentifySettings, identify
@@ -25,7 +26,12 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
-    t, theta_ref, theta_m, gauge = load_trace(args.file)
+    skipped: list[int] = []
+    t, theta_ref, theta_m, gauge = load_trace(args.file, skipped)
+    if skipped:
+        shown = ", ".join(map(str, skipped[:5])) + (", ..." if len(skipped) > 5 else "")
+        print(f"warning: {args.file}: skipped {len(skipped)} lines that are no CAN frames "
+              f"(line {shown})", file=sys.stderr)
     overrides = {"input_hold": args.input_hold} if args.input_hold else {}
     result = identify(t, theta_ref, theta_m, gauge, IdentifySettings.from_config(cfg, **overrides))
     locks = {name: result[name] for name in UNITS}

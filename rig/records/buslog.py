@@ -9,15 +9,29 @@ restamped with its due tick (its SyncTick): a replay applies it at that tick, no
 
 from __future__ import annotations
 
+import importlib.util
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
+from can.io.canutils import CanutilsLogReader
 
 from protocol.errors import InputError
 
-SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc")
+SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
+MF4_HINT = ".mf4 needs python-can's optional asammdf extra: pip install 'python-can[mf4]'"
+
+
+def check_format(path: str | Path, what: str = "bus log") -> None:
+    """InputError unless ``path``'s suffix is a CAN log format this installation reads and
+    writes (SUFFIXES; .mf4 only with asammdf)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in SUFFIXES:
+        raise InputError(f"{what} {path}: unknown format; use one of " + ", ".join(SUFFIXES))
+    if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
+        raise InputError(f"{what} {path}: {MF4_HINT}")
 
 
 class BusLog(can.Listener):
@@ -25,8 +39,7 @@ class BusLog(can.Listener):
     call from several threads; :meth:`flush` makes what was written readable."""
 
     def __init__(self, path: str | Path, channel: str) -> None:
-        if Path(path).suffix.lower() not in SUFFIXES:
-            raise InputError(f"bus log {path}: unknown format; use one of " + ", ".join(SUFFIXES))
+        check_format(path)
         try:
             self._writer = can.Logger(str(path))
         except (ValueError, ImportError, OSError) as err:
@@ -59,9 +72,15 @@ class BusLog(can.Listener):
             self._writer.stop()
 
 
-def frames(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a python-can log, in order; a log cut short (a process killed while it
-    wrote) ends at its last whole frame. Raises InputError for a file that is no such log."""
+def frames(path: str | Path, skipped: list[int] | None = None) -> Iterator[can.Message]:
+    """The frames of a python-can log, in order. A candump ``.log`` is read line by line: a line
+    that is no frame (cut mid-line by a killed process, garbage) is skipped and its number
+    appended to ``skipped``; another format ends at its first damaged record. Raises InputError
+    for a file that is no such log."""
+    check_format(path, "CAN log")
+    if Path(path).suffix.lower() == ".log":
+        yield from _candump(Path(path), [] if skipped is None else skipped)
+        return
     try:
         reader = can.LogReader(str(path))
     except (ValueError, OSError) as err:
@@ -69,8 +88,38 @@ def frames(path: str | Path) -> Iterator[can.Message]:
     with reader:
         try:
             yield from reader
-        except (ValueError, IndexError, UnicodeDecodeError):
-            return  # a cut last line
+        except (ValueError, IndexError, UnicodeDecodeError, OSError):
+            return  # a damaged or cut record
+
+
+class _Lines:
+    """The lines of a text file as one iterator that readers take turns on, counting them."""
+
+    def __init__(self, fh: Any) -> None:
+        self._it, self.read = iter(fh), 0
+
+    def __iter__(self) -> _Lines:
+        return self
+
+    def __next__(self) -> str:
+        line = next(self._it)
+        self.read += 1
+        return line
+
+    def close(self) -> None:
+        """A reader closes its file when done: the file is the caller's to close."""
+
+
+def _candump(path: Path, skipped: list[int]) -> Iterator[can.Message]:
+    """python-can's candump reader, started again after each line it cannot parse."""
+    with path.open(errors="replace") as fh:
+        lines = _Lines(fh)
+        while True:
+            try:
+                yield from CanutilsLogReader(lines)  # type: ignore[arg-type]
+                return
+            except (ValueError, IndexError):
+                skipped.append(lines.read)
 
 
 def count_frames(path: str | Path, t0_wall: float, t1_wall: float) -> int:

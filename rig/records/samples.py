@@ -10,14 +10,15 @@ the E2E/range checks are skipped. Units: s, rad, rad, N·m.
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
-import can
 import numpy as np
 
 from emulator.drive import SetPointQueue
 from protocol.errors import InputError
 from protocol.frames import TICK_STAMP_MODULO, FrameChecker
+from rig.records import buslog
 
 CSV_COLUMNS = ("t", "theta_ref", "theta_m", "gauge")
 Trace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -27,14 +28,15 @@ class TraceError(InputError):
     """A trace file that cannot be read, with the reason."""
 
 
-def load_trace(path: str | Path) -> Trace:
-    """(t, theta_ref, theta_m, gauge) arrays of ``path``."""
+def load_trace(path: str | Path, skipped: list[int] | None = None) -> Trace:
+    """(t, theta_ref, theta_m, gauge) arrays of ``path``; the numbers of the lines of a candump
+    log that are no frames (skipped) are appended to ``skipped``."""
     path = Path(path)
     if not path.is_file():
         raise TraceError(f"{path}: no such file")
     if path.suffix.lower() == ".csv":
         return _load_csv(path)
-    return _load_can_log(path)
+    return _load_can_log(path, [] if skipped is None else skipped)
 
 
 def _load_csv(path: Path) -> Trace:
@@ -52,25 +54,39 @@ def _read_csv(path: Path) -> Trace:
         if missing:
             raise TraceError(f"{path}: missing column(s) {', '.join(missing)}; "
                              f"expected {', '.join(CSV_COLUMNS)}")
-        try:
-            rows = [[float(r[c]) for c in CSV_COLUMNS] for r in reader]
-        except (TypeError, ValueError) as err:
-            raise TraceError(f"{path}: line {reader.line_num}: {err}") from None
+        rows = []
+        for r in reader:
+            rows.append(_row(path, reader.line_num, r, rows[-1][0] if rows else -math.inf))
     if len(rows) < 10:
         raise TraceError(f"{path}: {len(rows)} samples; need at least 10")
     data = np.array(rows)
     return data[:, 0], data[:, 1], data[:, 2], data[:, 3]
 
 
-def _load_can_log(path: Path) -> Trace:
+def _row(path: Path, line: int, r: dict[str, str], t_before: float) -> list[float]:
+    """One sample of the CSV: finite numbers, time increasing."""
+    try:
+        row = [float(r[c]) for c in CSV_COLUMNS]
+    except (TypeError, ValueError) as err:
+        raise TraceError(f"{path}: line {line}: {err}") from None
+    for column, value in zip(CSV_COLUMNS, row, strict=True):
+        if not math.isfinite(value):
+            raise TraceError(f"{path}: line {line}: {column} = {value}: must be a finite number")
+    if not row[0] > t_before:
+        raise TraceError(f"{path}: line {line}: t = {row[0]:g}: must increase (the line "
+                         f"before has {t_before:g})")
+    return row
+
+
+def _load_can_log(path: Path, skipped: list[int]) -> Trace:
     checker = FrameChecker()
     theta_ref = 0.0
     gauge_by_tick: dict[int, float] = {}
     encoder: list[tuple[float, int, float, float]] = []
     try:
-        frames = list(can.LogReader(str(path)))
-    except (ValueError, OSError) as err:
-        raise TraceError(f"{path}: not a readable CAN log ({err})") from None
+        frames = list(buslog.frames(path, skipped))
+    except InputError as err:
+        raise TraceError(str(err)) from None
     set_points: SetPointQueue[float] = SetPointQueue(TICK_STAMP_MODULO // 4)
     tick = 0  # the newest ENCODER tick, unwrapped
     for frame in frames:

@@ -71,6 +71,15 @@ def test_identify_bad_file_gives_one_line(tmp_path):
                                  "expected t, theta_ref, theta_m, gauge"
     out = hil("identify", str(tmp_path / "none.csv"))
     assert out.returncode == 2 and "no such file" in out.stderr
+    rows = "".join(f"{k * 0.002},0,0,0\n" for k in range(20))
+    bad.write_text("t,theta_ref,theta_m,gauge\n" + rows.replace("0.01,0,0,0", "0.01,0,nan,0"))
+    out = hil("identify", str(bad))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"error: {bad}: line 7: theta_m = nan: must be a finite number")
+    bad.write_text("t,theta_ref,theta_m,gauge\n" + rows.replace("0.012,", "0.004,"))
+    out = hil("identify", str(bad))
+    assert out.returncode == 2 and out.stderr.strip() == (
+        f"error: {bad}: line 8: t = 0.004: must increase (the line before has 0.01)")
     bad.write_bytes(bytes(range(256)) * 4)
     out = hil("identify", str(bad))
     assert out.returncode == 2 and out.stderr.strip() == (
@@ -101,8 +110,12 @@ def test_identify_reads_a_can_log_decoded_with_the_dbc(tmp_path, lead_ticks):
                           enc.encode("GAUGE", GaugeTorque=gauge[k], Tick=k)):
                 frame.timestamp = 1000.0 + t[k]
                 writer.on_message_received(frame)
+    with log.open("a") as fh:
+        fh.write("(1000.4 vcan0 18")  # the last line cut by a killed logger
     out = hil("identify", str(log), "--json", "--input-hold", "foh")
     assert out.returncode == 0, out.stderr
+    assert out.stderr.strip().endswith("skipped 1 lines that are no CAN frames "
+                                       f"(line {3 * len(t) + 1})")
     got = json.loads(out.stdout)
     truth = TRUTHS["nominal-noisefree"]
     assert got["omega"]["value"] == pytest.approx(truth["omega"], rel=0.002)

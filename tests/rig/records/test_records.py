@@ -58,15 +58,26 @@ def test_a_bus_log_reads_back_with_python_can_and_counts_a_time_window(tmp_path)
     assert buslog.count_frames(tmp_path / "none.log", 0, 1e12) == 0
 
 
-def test_a_bus_log_cut_mid_line_keeps_its_whole_frames(tmp_path):
+def test_a_bus_log_with_bad_lines_skips_and_counts_them(tmp_path):
+    """A line cut by a killed process, or garbage, is skipped and counted; the frames around
+    it are read (the whole file used to be refused)."""
     path = tmp_path / "bus.log"
     write_log(path, 5)
-    with path.open("a") as fh:
-        fh.write("(1000.0100")
-    assert len(list(buslog.frames(path))) == 5
+    lines = path.read_text().splitlines()
+    lines.insert(2, "(1000.0100 vcan0 08")
+    lines.insert(4, "\u00ff\u00fe not a frame")
+    path.write_text("\n".join(lines) + "\n(1000.0200")
+    skipped: list[int] = []
+    assert len(list(buslog.frames(path, skipped))) == 5
+    assert skipped == [3, 5, 8]
 
 
-@pytest.mark.parametrize("name", ["x.xyz", "x.mf4"])
-def test_a_bus_log_of_an_unknown_format_is_refused_in_one_line(tmp_path, name):
-    with pytest.raises(InputError, match="bus log .*x\\.(xyz|mf4): unknown format; use one of"):
-        buslog.BusLog(tmp_path / name, "vcan0")
+def test_a_bus_log_of_an_unknown_format_is_refused_in_one_line(tmp_path):
+    with pytest.raises(InputError, match="bus log .*x\\.xyz: unknown format; use one of .log,"):
+        buslog.BusLog(tmp_path / "x.xyz", "vcan0")
+
+
+def test_an_mf4_log_says_which_extra_it_needs(tmp_path, monkeypatch):
+    monkeypatch.setattr(buslog.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(InputError, match="needs python-can's optional asammdf extra"):
+        buslog.BusLog(tmp_path / "x.mf4", "vcan0")
