@@ -45,6 +45,8 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
     for name in CONTROLLER_COLUMNS:
         out[name] = np.full(len(ticks), np.nan)
     for path in controller_files:
+        if not path.exists():  # a controller killed before it wrote its trace
+            continue
         rows = tickcsv.read(path)
         if not rows or len(rows.get("tick", [])) == 0:
             continue

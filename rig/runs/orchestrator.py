@@ -42,6 +42,7 @@ class Child:
     popen: subprocess.Popen
     started_wall: float
     log: Path
+    started_mono: float = field(default_factory=time.monotonic)
     retired: bool = False  # stopped on purpose (a controller restart): its end is no failure
 
     def tail(self, lines: int = LOG_TAIL_LINES) -> list[str]:
@@ -158,17 +159,18 @@ class Orchestrator:
         now = time.monotonic()
         self._seen[name] = (put, now) if str(sample.kind).endswith("DELETE") else (now, gone)
 
-    def _silent(self, name: str) -> bool:
-        """Its token went after it last appeared (a restarted controller's token appears again)."""
-        put, gone = self._seen.get(name, (0.0, 0.0))
-        return gone > put
+    def _silent(self, child: Child) -> bool:
+        """Its token appeared after it started and went since (the token a killed predecessor
+        leaves is not its own)."""
+        put, gone = self._seen.get(child.name, (0.0, 0.0))
+        return child.started_mono <= put < gone
 
     def _failed(self, ended_ok: tuple[str, ...] = ()) -> bool:
         """True (the run cut short, the reason told) when a process it started has died or
         stopped answering; a process in ``ended_ok`` may end, with exit status 0."""
         for child in self._live():
             code = child.popen.poll()
-            if code is None and child.name not in ended_ok and self._silent(child.name):
+            if code is None and child.name not in ended_ok and self._silent(child):
                 self._fail(child, "stopped answering (its liveliness token is gone)")
                 return True
             if code is not None and not (code == 0 and child.name in ended_ok):
@@ -202,10 +204,10 @@ class Orchestrator:
                     self.stop(f"the gateway is not reachable ({err})")
         return None
 
-    def _await(self, name: str, session: Any) -> bool:
+    def _await(self, name: str, session: Any, ended_ok: tuple[str, ...] = ()) -> bool:
         """Wait for ``alive/<name>`` while watching every process (False: the run failed)."""
         end = time.monotonic() + START_TIMEOUT_S
-        while not (self._stop.is_set() or self._failed()):
+        while not (self._stop.is_set() or self._failed(ended_ok)):
             if wait_alive(session, self.keys.alive(name), 0.25):
                 return True
             if time.monotonic() > end:
@@ -229,19 +231,29 @@ class Orchestrator:
                 return
             t = time.time() - t0
             if restarts and restarts[0].at_s <= t:
-                self._restart_controller(restarts.pop(0).value, t)
+                self._restart_controller(restarts.pop(0).value, t, session)
             if self.progress:
                 self.progress(min(1.0, t / self.scenario.duration_s))
         self._failed(ended_ok=("console",))
 
-    def _restart_controller(self, down_s: float, at_s: float) -> None:
+    def _restart_controller(self, down_s: float, at_s: float, session: Any) -> None:
+        """Kill the controller, wait ``down_s`` (and for its token to go), start a new one and
+        wait for it to come up, watching every process meanwhile."""
         child = next(c for c in reversed(self._live()) if c.name == "controller")
         child.retired = True
         child.popen.send_signal(signal.SIGKILL)
         child.popen.wait(STOP_TIMEOUT_S)
+        killed = time.monotonic()
         self.state.restarts.append({"at_s": at_s, "kind": "controller_restart", "value": down_s})
-        self._stop.wait(down_s)
-        self._start_controller()
+        end = killed + max(down_s, START_TIMEOUT_S)
+        while not (self._stop.is_set() or self._failed(ended_ok=("console",))):
+            put, gone = self._seen.get("controller", (0.0, 0.0))
+            now = time.monotonic()
+            if now >= killed + down_s and (gone > put or now > end):
+                self._start_controller()
+                self._await("controller", session, ended_ok=("console",))
+                return
+            self._stop.wait(POLL_S)
 
     def _stop_all(self) -> None:
         order = {"console": 0, "controller": 1, "emulator": 2, "gateway": 3}

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from rig.runs.merge import events_from_trace
+from tests.conftest import REPO
 
 
 def trace_rows() -> dict[str, np.ndarray]:
@@ -40,3 +41,27 @@ def test_set_point_lateness_is_read_from_the_due_stamps_across_the_16_bit_wrap()
     got = _set_point_lateness(ticks, stamps, np.ones(4, dtype=bool))
     assert np.isnan(got[0])
     assert got[1:] == pytest.approx([0.0, TS, 3 * TS])
+
+
+def test_a_controller_killed_before_it_wrote_its_trace_leaves_nan_rows(tmp_path) -> None:
+    from controller.node import StepRow
+    from emulator.truth import TruthRow
+    from rig import config
+    from rig.records.tickcsv import TickCsvWriter
+    from rig.runs.merge import controller_events, merge
+
+    t0 = 1000.0
+    truth = TickCsvWriter(tmp_path / "truth.csv", TruthRow._fields)
+    for tick in range(20):
+        truth.write(TruthRow(tick, tick * TS, t0 + tick * TS, *[0.0] * 8, 0, 0, -1))
+    truth.close()
+    first = TickCsvWriter(tmp_path / "controller-1.csv", StepRow._fields)
+    for tick in range(10):
+        first.write(StepRow(tick, tick * TS, 0.1, *[0.0] * 14, 0, tick))
+    first.close()
+    files = [tmp_path / "controller-1.csv", tmp_path / "controller-2.csv"]  # the 2nd never wrote
+    out = merge(tmp_path, config.load(REPO / "hil.toml"), files, t0, 1.0, [])
+    assert len(out["tick"]) == 20
+    assert np.all(out["reference_rad"][:10] == 0.1)
+    assert np.all(np.isnan(out["controller_step_us"][10:]))
+    assert controller_events(tmp_path / "controller-2.json", files[1], {}, "lock_events") == []
