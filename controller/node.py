@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 
 import can
 
-from controller.commander import DriveCommander
+from controller.commander import DriveCommander, SetPointLimiter
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
 from protocol.bus import OwnEchoFilter
@@ -35,7 +35,6 @@ from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
 
 OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
 RUNNING = NODE_STATES["RUNNING"]
-THETA_REF_LIMIT = message("DRIVE_CMD").get_signal_by_name("ThetaMRef").maximum
 SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
 MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
@@ -85,6 +84,7 @@ class ControllerNode:
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.commander = DriveCommander()
+        self.limiter = SetPointLimiter.from_config(cfg, TS_S)
         self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"])
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self._pending: dict[int, dict[str, float]] = {}
@@ -95,7 +95,7 @@ class ControllerNode:
         self._last_sample = (0.0, 0.0)
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
-        self.steps = self.stale_sends = self.clamped = self.dropped_at_start = 0
+        self.steps = self.stale_sends = self.dropped_at_start = 0
         self._stale = False
         self._stop = False
 
@@ -128,7 +128,7 @@ class ControllerNode:
 
     def snapshot(self) -> dict[str, Any]:
         return {"steps": self.steps, "dropped_at_start": self.dropped_at_start,
-                "stale_sends": self.stale_sends, "clamped": self.clamped,
+                "stale_sends": self.stale_sends, "saturated": self.limiter.saturated,
                 "coasted_ticks": self.coasted, "filled_ticks": self.filled,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
@@ -231,9 +231,7 @@ class ControllerNode:
         sensors' tick for a step, the tick it stands in for for a held output."""
         if u != u:
             return
-        if abs(u) > THETA_REF_LIMIT:
-            u = math.copysign(THETA_REF_LIMIT, u)
-            self.clamped += 1
+        u = self.limiter.limit(stamp, u)
         enable, reset = self.commander.bits()
         self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
                                          FaultReset=int(reset), SyncTick=stamp % TICK_STAMP_MODULO))

@@ -9,12 +9,19 @@ ENABLED.
   taken at the tick it is due: SetPointQueue);
 - FAULT -> DISABLED only on a command with FaultReset = 1; commands never re-enable a faulted
   drive by themselves, so a controller that comes back must reset and enable explicitly.
+
+The safety envelope (DESIGN §3, :class:`SafetyEnvelope`) judges every command before it is
+queued: valid E2E is no proof of a sane set point (a random frame passes CRC-8 once in 256). An
+implausible one is dropped and counted; ``drive.implausible_fault_count`` of them in a row fault
+the drive (BAD_COMMAND), and so does the motor lagging its set point by more than
+``drive.following_error_rad`` (FOLLOWING_ERROR). A faulted drive holds position.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Generic, TypeVar
+import math
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
 
 from protocol.frames import DRIVE_STATES, TICK_STAMP_MODULO, choice_values
 
@@ -23,6 +30,47 @@ T = TypeVar("T")
 _FAULT = choice_values("DRIVE_STATUS", "FaultCode")
 DISABLED, ENABLED, FAULT = DRIVE_STATES["DISABLED"], DRIVE_STATES["ENABLED"], DRIVE_STATES["FAULT"]
 NO_FAULT, WATCHDOG = _FAULT["NONE"], _FAULT["WATCHDOG"]
+BAD_COMMAND, FOLLOWING_ERROR = _FAULT["BAD_COMMAND"], _FAULT["FOLLOWING_ERROR"]
+
+
+@dataclass
+class SafetyEnvelope:
+    """What a set point may be: within ±``travel_rad`` [rad], and at most ``max_step_rad`` [rad]
+    per tick of due time from the last one accepted, the ticks counted since the last one judged
+    (so forged set points every tick never earn the allowance of a gap); ``fault_after``
+    implausible ones in a row (0: never) trip it. ``implausible`` counts those dropped."""
+
+    travel_rad: float = math.inf
+    max_step_rad: float = math.inf
+    fault_after: int = 0
+    implausible: int = 0
+    run: int = 0
+    _accepted_rad: float | None = field(default=None, repr=False)
+    _judged_tick: int = field(default=0, repr=False)
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any], ts_s: float) -> SafetyEnvelope:
+        """hil.toml [drive]: travel_rad, rate_limit_rad_s, implausible_fault_count."""
+        d = cfg["drive"]
+        return cls(d["travel_rad"], d["rate_limit_rad_s"] * ts_s, d["implausible_fault_count"])
+
+    def accept(self, due_tick: int, theta_ref_rad: float) -> bool:
+        """True when the set point due at ``due_tick`` is plausible (then it is the last one)."""
+        ok = math.isfinite(theta_ref_rad) and abs(theta_ref_rad) <= self.travel_rad
+        if ok and self._accepted_rad is not None:
+            ticks = max(1, abs(due_tick - self._judged_tick))
+            ok = abs(theta_ref_rad - self._accepted_rad) <= self.max_step_rad * ticks
+        self._judged_tick = due_tick
+        if ok:
+            self._accepted_rad, self.run = theta_ref_rad, 0
+        else:
+            self.implausible += 1
+            self.run += 1
+        return ok
+
+    @property
+    def tripped(self) -> bool:
+        return 0 < self.fault_after <= self.run
 
 
 @dataclass
@@ -36,6 +84,22 @@ class Drive:
     set_point_rad: float = 0.0
     last_command_s: float | None = None
     faulted_at_s: float | None = None
+    envelope: SafetyEnvelope = field(default_factory=SafetyEnvelope)
+    following_error_rad: float = math.inf
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any], ts_s: float) -> Drive:
+        """hil.toml timing.watchdog_s and the envelope of [drive]."""
+        return cls(cfg["timing"]["watchdog_s"], envelope=SafetyEnvelope.from_config(cfg, ts_s),
+                   following_error_rad=cfg["drive"]["following_error_rad"])
+
+    def plausible(self, due_tick: int, theta_m_ref: float, theta_m_rad: float) -> bool:
+        """Judge a command before it is queued (:class:`SafetyEnvelope`); a run of implausible
+        ones faults the drive (BAD_COMMAND) where the motor is, ``theta_m_rad``."""
+        ok = self.envelope.accept(due_tick, theta_m_ref)
+        if not ok and self.envelope.tripped and self.state != FAULT:
+            self._fault(BAD_COMMAND, theta_m_rad, self.last_command_s)
+        return ok
 
     def command(self, now_s: float, theta_m_ref: float, enable: bool, fault_reset: bool,
                 theta_m_rad: float) -> None:
@@ -53,12 +117,19 @@ class Drive:
             self.set_point_rad = theta_m_ref
 
     def tick(self, now_s: float, theta_m_rad: float) -> float:
-        """Check the watchdog at ``now_s``; returns the set point to apply this tick [rad]."""
+        """Check the watchdog and the following error at ``now_s``; returns the set point to
+        apply this tick [rad]."""
         if self.state == ENABLED and (self.last_command_s is None
                                       or now_s - self.last_command_s >= self.watchdog_s - 1e-9):
-            self._leave_enabled(FAULT, WATCHDOG, theta_m_rad)
-            self.faulted_at_s = now_s
+            self._fault(WATCHDOG, theta_m_rad, now_s)
+        elif self.state == ENABLED and abs(self.set_point_rad - theta_m_rad) > \
+                self.following_error_rad:
+            self._fault(FOLLOWING_ERROR, theta_m_rad, now_s)
         return self.set_point_rad if self.state == ENABLED else self.hold_rad
+
+    def _fault(self, code: int, theta_m_rad: float, now_s: float | None) -> None:
+        self._leave_enabled(FAULT, code, theta_m_rad)
+        self.faulted_at_s = now_s
 
     def _leave_enabled(self, state: int, code: int, theta_m_rad: float) -> None:
         self.state, self.fault_code, self.hold_rad = state, code, theta_m_rad
@@ -83,15 +154,20 @@ class SetPointQueue(Generic[T]):
         self._taken = -1
         self.too_early = 0
 
+    @staticmethod
+    def due_of(tick: int, stamp: int) -> int:
+        """The full tick count a stamp (low 16 bits) arriving during ``tick`` is due at."""
+        half = TICK_STAMP_MODULO // 2
+        return tick + (stamp - tick + half) % TICK_STAMP_MODULO - half
+
     def push(self, tick: int, stamp: int, item: T, arrived_s: float = 0.0) -> bool:
         """Queue ``item`` stamped ``stamp`` arriving during ``tick`` (the full count) at
         ``arrived_s``; False (and counted) when it is due more than ``max_lead_ticks`` ahead."""
-        half = TICK_STAMP_MODULO // 2
-        ahead = (stamp - tick + half) % TICK_STAMP_MODULO - half
-        if ahead > self.max_lead_ticks:
+        due = self.due_of(tick, stamp)
+        if due - tick > self.max_lead_ticks:
             self.too_early += 1
             return False
-        entry = (tick + ahead, self._arrivals, arrived_s, item)
+        entry = (due, self._arrivals, arrived_s, item)
         self._arrivals += 1
         i = len(self._queue)
         while i > 0 and self._queue[i - 1][0] > entry[0]:

@@ -37,20 +37,23 @@ class EmulatorNode:
 
     def __init__(self, cfg: dict[str, Any], bus: can.BusABC,
                  record: Callable[[TruthRow], None] | None = None,
-                 on_second: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 on_second: Callable[[dict[str, Any]], None] | None = None,
+                 clock: RigClock | None = None) -> None:
         """``record`` gets the ground truth of every tick (e.g. a rig.records.tickcsv writer's
-        ``write``); ``on_second`` a :meth:`snapshot` once a second."""
+        ``write``); ``on_second`` a :meth:`snapshot` once a second; ``clock`` the rig clock
+        (default: on ``time.perf_counter``, with hil.toml [timing])."""
         self.cfg = cfg
         self.bus = bus
         self.plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
         self.plant.reset()
         self.encoder = Encoder.from_config(cfg)
         self.gauge = GaugeAmplifier.from_config(cfg)
-        self.drive = Drive(watchdog_s=cfg["timing"]["watchdog_s"])
+        self.drive = Drive.from_config(cfg, TS_S)
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
-        self.clock = RigClock(TS_S, cfg["timing"]["late_threshold_s"], cfg["timing"]["spin_s"])
+        self.clock = clock or RigClock(TS_S, cfg["timing"]["late_threshold_s"],
+                                       cfg["timing"]["spin_s"])
         self.sent: Counter[str] = Counter()
         self.record = record
         self.on_second = on_second
@@ -79,37 +82,47 @@ class EmulatorNode:
     def run(self, duration_s: float | None = None) -> None:
         """Serve ticks until stopped (or for ``duration_s``)."""
         last_tick = None if duration_s is None else round(duration_s / TS_S) - 1
-        status_every, heartbeat_every = ticks(DRIVE_STATUS_PERIOD_S), ticks(HEARTBEAT_PERIOD_S)
-        second = ticks(1.0)
-        self._prepare_sensor_frames(0)
-        self.clock.start()
+        self.start()
         while not self._stop:
             tick = self.clock.wait(self._receive)
-            self._send_prepared()
-            self._receive(0.0)  # catch-up ticks after a stall have no idle time
-            self._step(tick)
-            if tick % status_every == 0:
-                self._send("DRIVE_STATUS", **self._status_signals(tick))
-            if tick % heartbeat_every == 0:
-                self._send("HEARTBEAT_EMULATOR", NodeState=RUNNING,
-                           UptimeMs=round(tick * TS_S * 1000))
-            if self.on_second and tick % second == second - 1:
-                self.on_second(self.snapshot())
+            self.serve(tick)
             if tick == last_tick:
                 break
-            self._prepare_sensor_frames(tick + 1)
+
+    def start(self) -> None:
+        """Start the rig clock (tick 0 one period from now) with tick 0's frames ready."""
+        self._prepare_sensor_frames(0)
+        self.clock.start()
+
+    def serve(self, tick: int) -> None:
+        """Everything of ``tick`` once its deadline came (``clock.wait``): its sensor frames out,
+        the frames received taken, the drive and plant one tick on, the periodic frames."""
+        self._send_prepared()
+        self._receive(0.0)  # catch-up ticks after a stall have no idle time
+        self._step(tick)
+        if tick % ticks(DRIVE_STATUS_PERIOD_S) == 0:
+            self._send("DRIVE_STATUS", **self._status_signals(tick))
+        if tick % ticks(HEARTBEAT_PERIOD_S) == 0:
+            self._send("HEARTBEAT_EMULATOR", NodeState=RUNNING,
+                       UptimeMs=round(tick * TS_S * 1000))
+        second = ticks(1.0)
+        if self.on_second and tick % second == second - 1:
+            self.on_second(self.snapshot())
+        self._prepare_sensor_frames(tick + 1)
 
     @property
     def rx_dropped(self) -> int:
-        """Frames rejected: by the checker, and DRIVE_CMDs due too far ahead (out of range)."""
-        return self.checker.dropped + self._commands.too_early
+        """Frames rejected: by the checker, DRIVE_CMDs due too far ahead (out of range) and
+        implausible set points (the drive's safety envelope)."""
+        return self.checker.dropped + self._commands.too_early + self.drive.envelope.implausible
 
     def snapshot(self) -> dict[str, Any]:
         """Counters and timing so far, for live summaries and reports."""
         return {
             "t_s": (self.clock.tick + 1) * TS_S,
             "sent": dict(self.sent),
-            "received": dict(self.checker.counts),
+            "received": {**self.checker.counts,
+                         "implausible": self.drive.envelope.implausible},
             "dropped": self.rx_dropped,
             "too_early": self._commands.too_early,
             "lost_frames": self.checker.lost_frames,
@@ -199,15 +212,19 @@ class EmulatorNode:
     def _receive(self, timeout_s: float) -> None:
         frame = self.bus.recv(timeout_s)
         while frame is not None:
-            self._handle(frame)
+            self.handle(frame)
             frame = self.bus.recv(0.0)
 
-    def _handle(self, frame: can.Message) -> None:
+    def handle(self, frame: can.Message) -> None:
+        """Check one received frame (counted by verdict) and queue a DRIVE_CMD that passes the
+        checks and the drive's safety envelope."""
         if self.echo.is_echo(frame) or frame.is_error_frame:
             return
         checked = self.checker.check(frame)
         if checked.accepted and frame.arbitration_id == self._drive_cmd_id:
             # relative to the tick of now: after a stall, a command is not further ahead than
             # it was when it came
-            self._commands.push(self.clock.tick_now(), int(checked.signals["SyncTick"]),
-                                checked.signals, frame.timestamp)
+            tick, stamp = self.clock.tick_now(), int(checked.signals["SyncTick"])
+            if self.drive.plausible(self._commands.due_of(tick, stamp),
+                                    checked.signals["ThetaMRef"], self.plant.theta_m):
+                self._commands.push(tick, stamp, checked.signals, frame.timestamp)

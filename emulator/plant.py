@@ -61,7 +61,8 @@ class PlantParams:
     @classmethod
     def from_config(cls, cfg: dict[str, Any]) -> PlantParams:
         """Build from a validated hil.toml dict."""
-        return cls(**cfg["plant"], **cfg["motor"], **cfg["drive"])
+        given = {**cfg["plant"], **cfg["motor"], **cfg["drive"]}
+        return cls(**{name: given[name] for name in cls.__dataclass_fields__})
 
     @property
     def link_inertia(self) -> float:

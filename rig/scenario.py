@@ -47,6 +47,10 @@ METRICS = {  # the figures an expectation may bound (rig.runs.metrics computes t
     "sim.realtime_factor": "simulated time / wall time",
     "bus.lost_frames": "frames lost on the bus (HIL only)",
     "timing.late_ticks": "late rig ticks (HIL only)",
+    "safety.saturated": "set points the controller clamped to the drive's envelope",
+    "safety.implausible": "set points the drive dropped as implausible (outside its envelope)",
+    "safety.drive_faults": "times the drive faulted (watchdog, implausible set points, following "
+                           "error)",
 }
 
 

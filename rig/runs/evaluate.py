@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from emulator.drive import ENABLED
+from emulator.drive import ENABLED, FAULT
 from protocol.frames import bits_on_wire
 from protocol.timing import TS_S
 from rig.records import buslog, jsondoc
@@ -31,8 +31,10 @@ def evaluate_sil(result: SimResult, scenario: Scenario, mode: str = "sil") -> di
                       "controller_step_p99_us": float(np.percentile(steps, 99)),
                       "controller_step_max_us": float(steps.max()),
                       "realtime_factor": result.realtime_factor}
+    body["safety"] = {**result.safety, "drive_faults": _drive_faults(result.trace)}
     figures = M.summary(body)
     figures["sim.realtime_factor"] = result.realtime_factor
+    figures.update(_safety_figures(body["safety"]))
     return _judge(body, scenario, figures, mode)
 
 
@@ -69,9 +71,11 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     body["bus"] = _bus(folder, state, scenario.duration_s, cfg["bus"]["bitrate"])
     body["link"] = jsondoc.read(folder / "gateway.json").get("release_error", {})
     body["faults"] = acks
+    body["safety"] = {**_safety(folder, state), "drive_faults": _drive_faults(trace)}
     figures = M.summary(body)
     figures["bus.lost_frames"] = body["bus"].get("lost_frames")
     figures["timing.late_ticks"] = body["timing"].get("late_ticks")
+    figures.update(_safety_figures(body["safety"]))
     return _judge(body, scenario, figures, "hil", complete=not state.cut_short), trace
 
 
@@ -116,6 +120,25 @@ def _set_point_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
     return {"set_point_on_time_pct": float(np.mean(late < TS_S / 2) * 100),
             "set_point_late_p99_ms": float(np.percentile(late, 99) * 1000),
             "set_point_late_max_ms": float(late.max() * 1000)}
+
+
+def _safety(folder: Path, state: RunState) -> dict[str, int]:
+    """The envelope's counts (DESIGN §3): set points the controllers clamped, the drive dropped."""
+    emulator = jsondoc.read(folder / "emulator.json")
+    return {"saturated": sum(jsondoc.read(sm).get("saturated", 0)
+                             for _, sm in state.controller_files),
+            "implausible": emulator.get("received", {}).get("implausible", 0)}
+
+
+def _drive_faults(trace: dict[str, np.ndarray]) -> int:
+    """How often the drive went into FAULT (any cause: watchdog, envelope, following error)."""
+    faulted = (trace["drive_state"] == FAULT).astype(int)
+    return int(faulted[:1].sum() + np.sum(np.diff(faulted) == 1))
+
+
+def _safety_figures(safety: dict[str, int]) -> dict[str, int | None]:
+    return {f"safety.{name}": safety.get(name)
+            for name in ("saturated", "implausible", "drive_faults")}
 
 
 def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict[str, Any]:

@@ -169,6 +169,11 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
              _table("Timing", ["figure", "value"], [[k, v] for k, v in m["timing"].items()])]
     if m.get("bus"):
         parts.append(_table("Bus", ["figure", "value"], [[k, v] for k, v in m["bus"].items()]))
+    if m.get("safety"):
+        parts.append(_table("Safety envelope (set points)", ["figure", "value"],
+                            [["clamped by the controller", m["safety"].get("saturated")],
+                             ["dropped by the drive", m["safety"].get("implausible")],
+                             ["drive faults", m["safety"].get("drive_faults")]]))
     if m.get("comparison"):
         c = m["comparison"]
         parts.append(_table(f"Comparison run: {_e(c['label'])}", ["figure", "this run",

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.commander import SetPointLimiter
 from controller.core import ControllerCore
 from emulator.drive import FAULT, Drive, SetPointQueue
 from emulator.faults import apply_plant_fault
@@ -55,6 +56,7 @@ class SimResult:
     cfg: dict[str, Any] = field(repr=False, default_factory=dict)
     core: ControllerCore | None = field(repr=False, default=None)  # the controller at the end
     cut_short: bool = False  # interrupted (Ctrl-C) before the scenario's end
+    safety: dict[str, int] = field(default_factory=dict)  # envelope counts (DESIGN §3)
 
     @property
     def realtime_factor(self) -> float:
@@ -99,7 +101,7 @@ class _Rig:
         self.plant.reset()
         self.encoder = Encoder.from_config(cfg)
         self.gauge = GaugeAmplifier.from_config(cfg)
-        self.drive = Drive(watchdog_s=cfg["timing"]["watchdog_s"])
+        self.drive = Drive.from_config(cfg, TS_S)
         self.set_points: SetPointQueue[float] = SetPointQueue(
             round(cfg["timing"]["set_point_max_lead_s"] / TS_S))
 
@@ -134,6 +136,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                                 + ", ".join(SIL_EVENTS) + ")")
     rig = _Rig(cfg)
     core = ControllerCore.from_config(cfg, inline_fit=inline_fit)
+    limiter = SetPointLimiter.from_config(cfg, TS_S)
     link = cfg["link"]
     d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)
     forward: DelayLine[float] = DelayLine(d_fwd + 1)
@@ -170,10 +173,12 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             step_ns[k] = clock() - t0
             if on_tick is not None:
                 on_tick(k, core)
+            u = limiter.limit(k, u)
             forward.push(k, u, lead=lead)
             if not stalls.holds(k):
                 for due, set_point in forward.pop_released(k):
-                    rig.set_points.push(k, round(due), set_point)
+                    if rig.drive.plausible(round(due), set_point, rig.plant.theta_m):
+                        rig.set_points.push(k, round(due), set_point)
             plant = rig.plant
             row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
                    plant.theta_t)
@@ -187,7 +192,9 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     wall = time.perf_counter() - start
     return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
                      step_ns[:len(rows)] / 1e3, wall, restarts=list(core.restart_events),
-                     cfg=cfg, core=core, cut_short=cut_short)
+                     cfg=cfg, core=core, cut_short=cut_short,
+                     safety={"saturated": limiter.saturated,
+                             "implausible": rig.drive.envelope.implausible})
 
 
 def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:

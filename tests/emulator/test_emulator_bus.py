@@ -213,3 +213,41 @@ def test_bad_frames_are_dropped_and_counted_and_the_cycle_holds(port, test_bus, 
     sync_times = [rx.timestamp for rx in peer.received if rx.frame.arbitration_id == 0x80]
     rate = (len(sync_times) - 1) / (sync_times[-1] - sync_times[0])
     assert abs(rate / 500 - 1) < 0.05
+
+
+@realtime("the peer's script is timed by the SYNCs it hears: a stall shifts its phases")
+def test_implausible_set_points_are_dropped_and_a_run_of_them_faults_the_drive(port, test_bus,
+                                                                                 tmp_path):
+    """DESIGN §3 safety envelope: one DRIVE_CMD with valid E2E jumping θm* 0 -> 3 rad is dropped
+    (the motor stays); implausible_fault_count of them in a row fault the drive (BAD_COMMAND),
+    which holds until an explicit reset."""
+    summary, trace = tmp_path / "summary.json", tmp_path / "truth.csv"
+    proc = start_hil("emulator", "--duration", "12", "--quiet", "--trace", str(trace),
+                     "--summary", str(summary), port=port, log=tmp_path / "log")
+    run = config.load()["drive"]["implausible_fault_count"]
+    phases: list[int] = []
+
+    def script(tick: int):
+        phases.append(tick) if not phases else None
+        k = tick - phases[0]
+        if k == 300 or 500 <= k < 500 + run:
+            return 3.0, True, False          # a jump of 3 rad in one tick
+        if 700 <= k < 720:
+            return 0.0, False, True          # fault reset
+        return 0.0, True, False
+
+    try:
+        wait_for_frame(test_bus, message("SYNC").frame_id)
+        BusPeer(test_bus, script).run_for(2.0)
+    finally:
+        assert stop(proc) == 0
+    counts = json.loads(summary.read_text())["received"]
+    tr = tickcsv.read(trace)
+    tick = tr["tick"].astype(int) - phases[0]
+    assert counts["implausible"] == 1 + run, counts
+    assert np.max(np.abs(tr["theta_m_rad"])) < 0.01, "the motor must not follow the jump"
+    assert np.all(tr["drive_state"][(tick > 320) & (tick < 500)] == 1), "one jump: no fault"
+    faulted = (tick > 500 + run + 20) & (tick < 700)
+    assert np.all(tr["drive_state"][faulted] == 2)
+    assert np.all(tr["fault_code"][faulted] == 2)  # BAD_COMMAND
+    assert np.all(tr["drive_state"][(tick > 760) & (tick < 950)] == 1), "reset and enabled again"

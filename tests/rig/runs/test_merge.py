@@ -53,7 +53,7 @@ def test_a_controller_killed_before_it_wrote_its_trace_leaves_nan_rows(tmp_path)
     t0 = 1000.0
     truth = TickCsvWriter(tmp_path / "truth.csv", TruthRow._fields)
     for tick in range(20):
-        truth.write(TruthRow(tick, tick * TS, t0 + tick * TS, *[0.0] * 8, 0, 0, -1))
+        truth.write(TruthRow(tick, tick * TS, t0 + tick * TS, *[0.0] * 6, 0.05, 0.0, 1, 0, -1))
     truth.close()
     first = TickCsvWriter(tmp_path / "controller-1.csv", StepRow._fields)
     for tick in range(10):
