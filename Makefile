@@ -37,6 +37,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(HIL) bench clock
+	$(HIL) bench flood
 	$(PY) benchmarks/estimators.py
 	$(PY) benchmarks/link.py
 
