@@ -87,6 +87,11 @@ class LinkSecurity:
     def on(self) -> bool:
         return self.mode != "off"
 
+    def exposed(self, endpoints: list[str]) -> list[str]:
+        """The endpoints others than local processes may reach while security is off (not
+        loopback): anyone there can command the rig."""
+        return [] if self.on else [e for e in endpoints if not is_loopback(e)]
+
     def endpoints(self, endpoints: list[str]) -> list[str]:
         """The locators to use: ``tcp/`` -> ``tls/`` with security on; raises SecurityError
         for a protocol that cannot carry TLS, or ``tls/`` with security off."""

@@ -93,6 +93,10 @@ def serve(cfg: dict[str, Any], args: argparse.Namespace, security: LinkSecurity,
                  f"{link['forward_delay_s']:g} s, return {link['return_delay_s']:g} s "
                  f"({', '.join(tuned) or 'default scheduling'})")
         log_line(f"gateway: {security.describe(listen=True)}")
+        for endpoint in security.exposed(endpoints):
+            log_line(f"gateway: WARNING: security is off on {endpoint}, which is not loopback: "
+                     "anyone who reaches it can command the rig; set [link.security] mode = "
+                     '"mtls" (hil keys makes the certificates)')
         gateway.run(args.duration)
     finally:
         session.close()

@@ -233,3 +233,18 @@ def test_relative_paths_are_taken_from_the_config_file(tmp_path, monkeypatch):
     assert cfg["link"]["security"]["ca_file"] == str(tmp_path / "k" / "ca.pem")
     assert cfg["link"]["security"]["connect_cert_file"] == str(REPO / "c.pem")
     assert cfg["link"]["security"]["listen_cert_file"] == ""
+
+
+def test_gateway_warns_when_security_is_off_on_an_endpoint_beyond_loopback(port, tmp_path):
+    """Security off on tcp/0.0.0.0 (every interface, loopback among them): the gateway serves
+    and says plainly that anyone who reaches it can command the rig."""
+    link_port = port - 20000
+    proc = hil("gateway", "--duration", "1", "--quiet", "--set", "link.security.mode=off",
+               "--set", f"link.endpoint=tcp/0.0.0.0:{link_port}", "--set", f"bus.port={port}")
+    assert proc.returncode == 0, proc.stderr
+    warnings = [line for line in (proc.stdout + proc.stderr).splitlines() if "WARNING" in line]
+    assert len(warnings) == 1, proc.stdout + proc.stderr
+    assert f"security is off on tcp/0.0.0.0:{link_port}" in warnings[0]
+    quiet = hil("gateway", "--duration", "1", "--quiet", "--set",
+                f"link.endpoint=tcp/127.0.0.1:{link_port}", "--set", f"bus.port={port}")
+    assert quiet.returncode == 0 and "WARNING" not in quiet.stdout + quiet.stderr
