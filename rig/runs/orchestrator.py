@@ -256,15 +256,18 @@ class Orchestrator:
             self._stop.wait(POLL_S)
 
     def _stop_all(self) -> None:
-        order = {"console": 0, "controller": 1, "emulator": 2, "gateway": 3}
-        for child in sorted(self.state.children, key=lambda c: order[c.name]):
-            if child.popen.poll() is None:
-                child.popen.send_signal(signal.SIGTERM)
-                try:
-                    child.popen.wait(STOP_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    child.popen.kill()
-                    child.popen.wait()
+        """SIGTERM to every process still running, all at once (the run ends when the slowest
+        has stopped, not after the sum), then SIGKILL to any not ended within STOP_TIMEOUT_S."""
+        running = [c for c in self.state.children if c.popen.poll() is None]
+        for child in running:
+            child.popen.send_signal(signal.SIGTERM)
+        end = time.monotonic() + STOP_TIMEOUT_S
+        for child in running:
+            try:
+                child.popen.wait(max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                child.popen.kill()
+                child.popen.wait()
 
 
 def _status(code: int) -> str:
