@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from protocol.security import LinkSecurity
 from rig import config, scenario
 from rig.cli.summary import INCOMPLETE, print_run_summary
 
@@ -32,7 +33,11 @@ def run(args: argparse.Namespace) -> int:
     scen = scenario.load(args.scenario)
     if not args.no_expectations:
         scen.require_expectations("hil")
-    scen.config(cfg)  # validate the scenario's overrides before starting anything
+    run_cfg = scen.config(cfg)  # validate the scenario's overrides before starting anything
+    security = LinkSecurity.from_config(run_cfg)  # and the link's security files: hil run
+    if security.on:  # starts the gateway (listening) and is a client of it
+        security.tls_settings(listen=True)
+        security.tls_settings(listen=False)
     holder: list[Any] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda number, _: holder and holder[0].stop(

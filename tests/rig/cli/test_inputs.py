@@ -52,3 +52,10 @@ def test_a_misspelt_table_in_a_scenario_is_refused_with_a_hint(tmp_path):
                                          (["--frames", "-1"], "--frames")])
 def test_bench_flood_checks_its_flags(args, field):
     assert one_line_error(hil("bench", "flood", *args)).startswith(f"error: {field} = ")
+
+
+def test_a_missing_certificate_is_told_before_any_process_starts(tmp_path):
+    line = one_line_error(hil("run", "paper-nominal", "--runs", str(tmp_path), "--set",
+                              "link.security.mode=mtls"))
+    assert "needed by mode mtls" in line and "hil keys" in line, line
+    assert not list(tmp_path.iterdir()), "no run folder: nothing was run"
