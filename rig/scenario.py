@@ -104,6 +104,7 @@ class Scenario:
     moves: tuple[Move, ...]
     events: tuple[Event, ...] = ()
     expectations: tuple[Expectation, ...] = field(default_factory=tuple)
+    path: Path | None = field(default=None, compare=False)  # the file it was read from
 
     def config(self, base: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """``base`` (a loaded hil.toml) with this scenario's overrides (and ``extra``) applied."""
@@ -196,7 +197,7 @@ def load(name_or_path: str) -> Scenario:
     return Scenario(name=head.get("name", path.stem), description=head.get("description", ""),
                     duration_s=duration, overrides=dict(data.get("config", {})),
                     compare=dict(data.get("compare", {})), moves=moves, events=events,
-                    expectations=expectations)
+                    expectations=expectations, path=path.resolve())
 
 
 def _check_layout(src: str, data: dict[str, Any]) -> None:

@@ -218,7 +218,8 @@ class Orchestrator:
     # -- the scenario ---------------------------------------------------------------------------
 
     def _play(self, session: Any) -> None:
-        console = self._spawn("console", "--script", self.scenario.name, "--log",
+        script = str(self.scenario.path or self.scenario.name)  # its own file, wherever it is
+        console = self._spawn("console", "--script", script, "--log",
                               str(self.folder / "console.json"))
         if not self._await("console", session):
             return

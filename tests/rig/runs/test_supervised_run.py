@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import REPO
@@ -23,8 +24,9 @@ SCENARIO_S = 34.0  # paper-nominal
 KILL_AT_S = 10.0
 
 
-def start_run(port: int, runs: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "rig.cli.main", "run", "paper-nominal", "--runs", str(runs),
+def start_run(port: int, runs: Path, *extra: str, scenario: str = "paper-nominal"
+              ) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "rig.cli.main", "run", scenario, "--runs", str(runs),
            "--set", f"bus.port={port}", "--set", f"link.endpoint={endpoint_of(port)}", *extra]
     return subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -45,6 +47,12 @@ def descendants(pid: int) -> set[int]:
         frontier = {p for p, parent in parent_of.items() if parent in frontier} - found
         found |= frontier
     return found
+
+
+def trace_column(path: Path, name: str) -> np.ndarray:
+    from rig.records import trace
+
+    return trace.read(path)[name]
 
 
 def alive(pid: int) -> bool:
@@ -167,7 +175,13 @@ def test_a_sil_run_stopped_by_a_signal_keeps_what_was_simulated(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_run_keeps_its_results(sig, port, tmp_path):
-    run = start_run(port, tmp_path)
+    """The scenario is a file kept elsewhere, named like a bundled one but with its own first
+    move (0.3 rad, not 0.5): the console plays that file's moves, not the bundled ones."""
+    own = tmp_path / "elsewhere" / "mine.toml"
+    own.parent.mkdir()
+    own.write_text((REPO / "scenarios" / "paper-nominal.toml").read_text().replace(
+        "to_rad = 0.5", "to_rad = 0.3", 1))
+    run = start_run(port, tmp_path, scenario=str(own))
     try:
         child_pid(run, "console")
         time.sleep(KILL_AT_S)
@@ -183,6 +197,8 @@ def test_an_interrupted_run_keeps_its_results(sig, port, tmp_path):
     for made in ("trace.csv", "report.html", "bus.log", "truth.csv"):
         assert (folder / made).stat().st_size > 0, made
     assert not any(alive(pid) for pid in below)
+    played = trace_column(folder / "trace.csv", "reference_rad")
+    assert abs(np.nanmax(played) - 0.3) < 1e-9, "the file's own move was played"
 
 
 def test_a_start_up_failure_is_told_at_once_with_the_child_s_own_error(port, tmp_path):
