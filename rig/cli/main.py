@@ -26,6 +26,7 @@ from rig.cli import (
     sim,
 )
 from rig.process import die_with_parent
+from rig.runs.folder import flexhil_version
 
 SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench,
                keys)
@@ -38,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     parser = argparse.ArgumentParser(prog="hil", description="flexhil CAN HIL rig emulator")
+    parser.add_argument("--version", action="version",
+                        version=f"hil (flexhil) {flexhil_version()}")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in SUBCOMMANDS:
         module.register(subparsers, common)

@@ -1,12 +1,25 @@
 """Run folders ``runs/<scenario>-<timestamp>/`` (``-sil-`` for SIL runs): what a run writes there
-is listed in DESIGN §5 and written by rig.runs.pipeline in the formats of rig.records."""
+is listed in DESIGN §5 and written by rig.runs.pipeline in the formats of rig.records; each
+folder also says what ran (:func:`describe`)."""
 
 from __future__ import annotations
 
+import platform
+import shutil
+import subprocess
+import sys
 import time
+from importlib import metadata
 from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from rig.records import jsondoc
+from rig.scenario import Scenario
 
 RUNS = Path("runs")
+CHECKOUT = Path(__file__).resolve().parents[2]
 
 
 def new_folder(scenario: str, mode: str, root: Path = RUNS) -> Path:
@@ -20,3 +33,41 @@ def new_folder(scenario: str, mode: str, root: Path = RUNS) -> Path:
         n += 1
     folder.mkdir(parents=True)
     return folder
+
+
+PACKAGES = ("python-can", "cantools", "eclipse-zenoh", "numpy", "scipy", "msgpack")
+
+
+def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
+    """Make the folder say what ran: ``config.toml`` (the effective configuration, after
+    ``--set`` and the scenario's [config]), ``scenario.toml`` (the file as played) and
+    ``version.json`` (flexhil's version and git commit, the command line, Python, packages)."""
+    (folder / "config.toml").write_text(tomli_w.dumps(cfg))
+    if scenario.path is not None and scenario.path.is_file():
+        shutil.copyfile(scenario.path, folder / "scenario.toml")
+    jsondoc.write(folder / "version.json", {
+        "flexhil": flexhil_version(), "git_commit": git_commit(), "command": sys.argv,
+        "scenario_file": str(scenario.path) if scenario.path else None,
+        "python": platform.python_version(), "platform": platform.platform(),
+        "packages": {name: _version(name) for name in PACKAGES}})
+
+
+def flexhil_version() -> str:
+    return _version("flexhil") or "unknown"
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout flexhil runs from, when it runs from one."""
+    try:
+        out = subprocess.run(["git", "-C", str(CHECKOUT), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def _version(package: str) -> str | None:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None

@@ -45,6 +45,7 @@ def run_sil(scenario: Scenario, base_cfg: dict[str, Any], root: Path = run_folde
                               "summary": o["summary"], "moves": o["moves"],
                               "estimates": o["estimates"], "passed": o["passed"]}
     folder = run_folder.new_folder(scenario.name, "sil", root)
+    run_folder.describe(folder, cfg, scenario)
     tracefile.write(folder / "trace.csv", main.trace)
     if other is not None:
         tracefile.write(folder / "trace-comparison.csv", other.trace)
@@ -62,6 +63,7 @@ def run_hil(scenario: Scenario, base_cfg: dict[str, Any], config_path: str,
     (what was recorded, also when the run was cut short)."""
     cfg = scenario.config(base_cfg)
     folder = run_folder.new_folder(scenario.name, "hil", root)
+    run_folder.describe(folder, cfg, scenario)
     orchestrator = Orchestrator(cfg, scenario, folder, config_path, overrides, progress)
     if on_orchestrator:
         on_orchestrator(orchestrator)

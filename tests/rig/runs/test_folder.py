@@ -1,0 +1,35 @@
+"""A run folder says what ran (rig.runs.folder.describe): the effective configuration, the scenario
+file as played, flexhil's version and commit, the command line, Python and the packages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from rig import config, scenario
+from rig.runs.folder import describe, flexhil_version
+from tests.conftest import REPO
+
+
+def test_the_folder_holds_the_effective_config_the_scenario_and_the_versions(tmp_path):
+    scen = scenario.load(str(REPO / "scenarios" / "payload-change.toml"))
+    cfg = scen.config(config.load(REPO / "hil.toml", ["gauge.seed=7"]))
+    describe(tmp_path, cfg, scen)
+    again = config.load(tmp_path / "config.toml")
+    assert again == cfg, "config.toml is a hil.toml that gives the same configuration"
+    assert again["gauge"]["seed"] == 7
+    assert again["plant"]["payload_kg"] == scen.overrides["plant.payload_kg"]
+    assert (tmp_path / "scenario.toml").read_text() == scen.path.read_text()
+    version = json.loads((tmp_path / "version.json").read_text())
+    assert version["flexhil"] == flexhil_version() != "unknown"
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+    assert version["git_commit"] == head
+    assert version["packages"]["python-can"] and version["python"].startswith("3.")
+
+
+def test_hil_version_prints_the_version():
+    out = subprocess.run([sys.executable, "-m", "rig.cli.main", "--version"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == f"hil (flexhil) {flexhil_version()}"
