@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from protocol.frames import DRIVE_STATES, TICK_STAMP_MODULO, message
+from protocol.frames import DRIVE_STATES, message, stamp_offset
 
 DISABLED, ENABLED, FAULT = DRIVE_STATES["DISABLED"], DRIVE_STATES["ENABLED"], DRIVE_STATES["FAULT"]
 
@@ -70,9 +70,7 @@ class SetPointLimiter:
         SyncTick stamp) instead of ``theta_m_ref_rad``."""
         u = min(max(theta_m_ref_rad, -self.travel_rad), self.travel_rad)
         if self._last is not None:
-            half = TICK_STAMP_MODULO // 2
-            ticks = abs((tick - self._last[0] + half) % TICK_STAMP_MODULO - half)
-            step = self.max_step_rad * max(1, ticks)
+            step = self.max_step_rad * max(1, abs(stamp_offset(tick, self._last[0])))
             u = min(max(u, self._last[1] - step), self._last[1] + step)
         if u != theta_m_ref_rad:
             self.saturated += 1

@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from protocol.frames import DRIVE_STATES, TICK_STAMP_MODULO, choice_values
+from protocol.frames import DRIVE_STATES, choice_values, stamp_offset
 
 T = TypeVar("T")
 
@@ -157,8 +157,7 @@ class SetPointQueue(Generic[T]):
     @staticmethod
     def due_of(tick: int, stamp: int) -> int:
         """The full tick count a stamp (low 16 bits) arriving during ``tick`` is due at."""
-        half = TICK_STAMP_MODULO // 2
-        return tick + (stamp - tick + half) % TICK_STAMP_MODULO - half
+        return tick + stamp_offset(stamp, tick)
 
     def push(self, tick: int, stamp: int, item: T, arrived_s: float = 0.0) -> bool:
         """Queue ``item`` stamped ``stamp`` arriving during ``tick`` (the full count) at

@@ -30,6 +30,8 @@ from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, tic
 
 OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
 RUNNING = NODE_STATES["RUNNING"]
+STATUS_EVERY, HEARTBEAT_EVERY = ticks(DRIVE_STATUS_PERIOD_S), ticks(HEARTBEAT_PERIOD_S)
+SECOND = ticks(1.0)
 
 
 class EmulatorNode:
@@ -100,13 +102,12 @@ class EmulatorNode:
         self._send_prepared()
         self._receive(0.0)  # catch-up ticks after a stall have no idle time
         self._step(tick)
-        if tick % ticks(DRIVE_STATUS_PERIOD_S) == 0:
+        if tick % STATUS_EVERY == 0:
             self._send("DRIVE_STATUS", **self._status_signals(tick))
-        if tick % ticks(HEARTBEAT_PERIOD_S) == 0:
+        if tick % HEARTBEAT_EVERY == 0:
             self._send("HEARTBEAT_EMULATOR", NodeState=RUNNING,
                        UptimeMs=round(tick * TS_S * 1000))
-        second = ticks(1.0)
-        if self.on_second and tick % second == second - 1:
+        if self.on_second and tick % SECOND == SECOND - 1:
             self.on_second(self.snapshot())
         self._prepare_sensor_frames(tick + 1)
 

@@ -209,6 +209,13 @@ TICK_STAMPS = {"SYNC": "Tick", "DRIVE_CMD": "SyncTick"}
 TICK_STAMP_MODULO = 1 << 16  # ENCODER, GAUGE and DRIVE_CMD carry the low 16 bits of the SYNC tick
 
 
+def stamp_offset(stamp: int, tick: int) -> int:
+    """Ticks from ``tick`` to the nearest tick whose low 16 bits are ``stamp`` (negative: before
+    it), in [-32768, 32768); either may be a full tick count or its low 16 bits."""
+    half = TICK_STAMP_MODULO // 2
+    return (stamp - tick + half) % TICK_STAMP_MODULO - half
+
+
 @lru_cache(maxsize=1)
 def _stamp_ids() -> dict[int, tuple[Message, str]]:
     return {message(name).frame_id: (message(name), sig) for name, sig in TICK_STAMPS.items()}

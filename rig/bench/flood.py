@@ -26,7 +26,7 @@ import numpy as np
 from controller.commander import DriveCommander
 from emulator.node import OWN_FRAMES
 from protocol.bus import open_bus
-from protocol.frames import FrameChecker, FrameEncoder, message
+from protocol.frames import TICK_STAMP_MODULO, FrameChecker, FrameEncoder, message
 from rig import config
 from rig.bench.fuzz import Fuzzer
 from rig.records import tickcsv
@@ -101,24 +101,25 @@ class _Peer(threading.Thread):
         self._stopping.set()
         self.join(5)
 
-
     def run(self) -> None:
         checker = FrameChecker()
         while not self._stopping.is_set():
             frame = self.bus.recv(0.1)
-            if frame is not None and frame.arbitration_id == STATUS_ID:
-                status = checker.check(frame)
-                if status.accepted:
-                    self.commander.on_status(int(status.signals["State"]))
-            if frame is None or frame.arbitration_id != SYNC_ID:
+            if frame is None or frame.arbitration_id not in (STATUS_ID, SYNC_ID):
                 continue
-            self.tick = int.from_bytes(frame.data[2:6], "little")
+            heard = checker.check(frame)
+            if not heard.accepted:
+                continue
+            if heard.name == "DRIVE_STATUS":
+                self.commander.on_status(int(heard.signals["State"]))
+                continue
+            self.tick = int(heard.signals["Tick"])
             self.first_sync.set()
             enable, reset = self.commander.bits()
             self.sent += 1
             self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=0.0, Enable=int(enable),
                                              FaultReset=int(reset),
-                                             SyncTick=self.tick % 65536))
+                                             SyncTick=self.tick % TICK_STAMP_MODULO))
 
 
 def _flood(bus: Any, fuzzer: Fuzzer, peer: _Peer, frames: int, rate: float) -> dict[str, int]:

@@ -26,7 +26,6 @@ from rig.cli import (
     sim,
 )
 from rig.process import die_with_parent
-from rig.runs.folder import flexhil_version
 
 SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench,
                keys)
@@ -39,12 +38,25 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     parser = argparse.ArgumentParser(prog="hil", description="flexhil CAN HIL rig emulator")
-    parser.add_argument("--version", action="version",
-                        version=f"hil (flexhil) {flexhil_version()}")
+    parser.add_argument("--version", action=_Version, help="print the version and exit")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in SUBCOMMANDS:
         module.register(subparsers, common)
     return parser
+
+
+class _Version(argparse.Action):
+    """``--version``: looked up only when asked for, not at every start of a hil process."""
+
+    def __init__(self, option_strings: list[str], dest: str, **kwargs: object) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS,
+                         help=str(kwargs.get("help", "")))
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        from rig.runs.folder import flexhil_version
+
+        print(f"hil (flexhil) {flexhil_version()}")
+        parser.exit()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -66,12 +66,17 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
                        for kind in ("lock_events", "restart_events"))
     events = [{"at_s": e.at_s, "kind": e.kind, "value": e.value} for e in scenario.events
               if e.kind != "controller_restart"] + state.restarts
+    emulator = jsondoc.read(folder / "emulator.json")
+    gateway = jsondoc.read(folder / "gateway.json")
+    controllers = [jsondoc.read(sm) for _, sm in state.controller_files]
     body = {**base, **M.compute(trace, locks, events, scenario, cfg, restarts)}
-    body["timing"] = _timing(folder, trace)
-    body["bus"] = _bus(folder, state, scenario.duration_s, cfg["bus"]["bitrate"])
-    body["link"] = jsondoc.read(folder / "gateway.json").get("release_error", {})
+    body["timing"] = _timing(emulator, gateway, trace)
+    body["bus"] = _bus(folder, state, emulator, controllers, scenario.duration_s,
+                       cfg["bus"]["bitrate"])
+    body["link"] = gateway.get("release_error", {})
     body["faults"] = acks
-    body["safety"] = {**_safety(folder, state), "drive_faults": _drive_faults(trace)}
+    body["safety"] = {**_envelope_counts(emulator, controllers),
+                      "drive_faults": _drive_faults(trace)}
     figures = M.summary(body)
     figures["bus.lost_frames"] = body["bus"].get("lost_frames")
     figures["timing.late_ticks"] = body["timing"].get("late_ticks")
@@ -88,10 +93,11 @@ def _judge(body: dict[str, Any], scenario: Scenario, figures: dict[str, Any], mo
     return body
 
 
-def _timing(folder: Path, trace: dict[str, np.ndarray]) -> dict[str, Any]:
-    lateness = jsondoc.read(folder / "emulator.json").get("lateness", {})
+def _timing(emulator: dict[str, Any], gateway: dict[str, Any], trace: dict[str, np.ndarray]
+            ) -> dict[str, Any]:
+    """Timing figures from the emulator's and the gateway's summaries and the merged trace."""
+    lateness = emulator.get("lateness", {})
     steps = trace["controller_step_us"][~np.isnan(trace["controller_step_us"])]
-    gateway = jsondoc.read(folder / "gateway.json")
     release = gateway.get("release_error", {}).get("all", {})
     answer = gateway.get("answer_lag", {})
     return {"tick_lateness_p50_us": lateness.get("p50_us"),
@@ -122,11 +128,10 @@ def _set_point_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
             "set_point_late_max_ms": float(late.max() * 1000)}
 
 
-def _safety(folder: Path, state: RunState) -> dict[str, int]:
+def _envelope_counts(emulator: dict[str, Any], controllers: list[dict[str, Any]]
+                     ) -> dict[str, int]:
     """The envelope's counts (DESIGN §3): set points the controllers clamped, the drive dropped."""
-    emulator = jsondoc.read(folder / "emulator.json")
-    return {"saturated": sum(jsondoc.read(sm).get("saturated", 0)
-                             for _, sm in state.controller_files),
+    return {"saturated": sum(c.get("saturated", 0) for c in controllers),
             "implausible": emulator.get("received", {}).get("implausible", 0)}
 
 
@@ -141,9 +146,8 @@ def _safety_figures(safety: dict[str, int]) -> dict[str, int | None]:
             for name in ("saturated", "implausible", "drive_faults")}
 
 
-def _bus(folder: Path, state: RunState, duration_s: float, bitrate: int) -> dict[str, Any]:
-    emulator = jsondoc.read(folder / "emulator.json")
-    controllers = [jsondoc.read(sm) for _, sm in state.controller_files]
+def _bus(folder: Path, state: RunState, emulator: dict[str, Any],
+         controllers: list[dict[str, Any]], duration_s: float, bitrate: int) -> dict[str, Any]:
     t0 = state.t0_wall or 0.0
     frames = buslog.count_frames(folder / "bus.log", t0, t0 + duration_s)
     bad = emulator.get("dropped", 0) + sum(

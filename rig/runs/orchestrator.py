@@ -40,7 +40,6 @@ LOG_TAIL_LINES = 8
 class Child:
     name: str
     popen: subprocess.Popen
-    started_wall: float
     log: Path
     started_mono: float = field(default_factory=time.monotonic)
     retired: bool = False  # stopped on purpose (a controller restart): its end is no failure
@@ -125,7 +124,7 @@ class Orchestrator:
         with log.open("a") as out:  # the child keeps its own copy of the descriptor
             popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
                                      env={**os.environ, PARENT_ENV: str(os.getpid())})
-        child = Child(name, popen, time.time(), log)
+        child = Child(name, popen, log)
         if name == "console":  # not preexec_fn: this process has threads (Zenoh) by now
             try:
                 os.setpriority(os.PRIO_PROCESS, popen.pid, BACKGROUND_NICE)

@@ -177,8 +177,9 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             forward.push(k, u, lead=lead)
             if not stalls.holds(k):
                 for due, set_point in forward.pop_released(k):
-                    if rig.drive.plausible(round(due), set_point, rig.plant.theta_m):
-                        rig.set_points.push(k, round(due), set_point)
+                    due_tick = round(due)
+                    if rig.drive.plausible(due_tick, set_point, rig.plant.theta_m):
+                        rig.set_points.push(k, due_tick, set_point)
             plant = rig.plant
             row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
                    plant.theta_t)
