@@ -16,8 +16,10 @@ from typing import Any
 
 from protocol.errors import MISSING, ConfigError
 from protocol.faults import KINDS as FAULTS
+from rig import defaults
 
 DEFAULT_PATH = Path("hil.toml")
+"""The working folder's configuration, used when there is one (else rig.defaults.CONFIG)."""
 
 POS, NONNEG, FRACTION = ">0", ">=0", (0.0, 1.0)
 LEAD_MARGIN_S = 0.004  # two ticks: how much further ahead than the playout lead a command lands
@@ -140,10 +142,26 @@ PATH_KEYS = tuple(k for k in RULES if k.startswith("link.security.") and k.endsw
 directory when given with --set); an empty one means unset."""
 
 
-def load(path: str | Path = DEFAULT_PATH, overrides: Iterable[str] = ()) -> dict[str, Any]:
-    """Parse ``path``, apply ``KEY=VALUE`` overrides, validate every key; returns a nested dict
-    (PATH_KEYS made absolute)."""
-    path = Path(path)
+def locate(path: str | Path | None = None) -> Path:
+    """The configuration file to use: ``path`` when given, else ./hil.toml when there is one,
+    else the bundled defaults (rig.defaults.CONFIG)."""
+    if path is not None:
+        return Path(path)
+    return DEFAULT_PATH if DEFAULT_PATH.is_file() else defaults.CONFIG
+
+
+def origin(path: Path) -> str:
+    """Where a configuration or scenario file came from, as a user reads it: ``bundled`` and its
+    path for one of rig.defaults, else its path as given."""
+    if path.absolute().parent in (defaults.FOLDER, defaults.SCENARIOS):
+        return f"bundled {path.absolute()}"
+    return str(path) if path.is_absolute() or path.parent != Path() else f"./{path}"
+
+
+def load(path: str | Path | None = None, overrides: Iterable[str] = ()) -> dict[str, Any]:
+    """Parse ``path`` (None: :func:`locate`), apply ``KEY=VALUE`` overrides, validate every key;
+    returns a nested dict (PATH_KEYS made absolute)."""
+    path = locate(path)
     source = path.name
     try:
         with path.open("rb") as fh:

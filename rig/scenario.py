@@ -21,7 +21,7 @@ from typing import Any
 
 from protocol.errors import MISSING, Bare, ScenarioError
 from protocol.faults import EVENTS, owner
-from rig import config
+from rig import config, defaults
 
 SCENARIO_DIR = Path("scenarios")
 SHAPES = ("quintic", "ramp", "step")
@@ -157,17 +157,70 @@ def _toml(value: Any) -> str:
 
 
 def find(name_or_path: str) -> Path:
-    """The scenario file for a name (``scenarios/<name>.toml``) or a path."""
+    """The scenario file for a path, or for a name: ``./scenarios/<name>.toml`` when there is
+    one, else the bundled one (rig.defaults.SCENARIOS)."""
     path = Path(name_or_path)
     if path.suffix == ".toml" and path.is_file():
         return path
-    candidate = SCENARIO_DIR / f"{name_or_path}.toml"
-    if candidate.is_file():
-        return candidate
-    known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
-    raise ScenarioError("scenario", "name", name_or_path, f"no such scenario (known: {known})")
+    for folder in (SCENARIO_DIR, defaults.SCENARIOS):
+        candidate = folder / f"{name_or_path}.toml"
+        if candidate.is_file():
+            return candidate
+    if path.suffix == ".toml":
+        raise ScenarioError("scenario", "file", name_or_path, "no such file")
+    raise ScenarioError("scenario", "name", name_or_path,
+                        f"no such scenario (known: {', '.join(known())})")
 
 
+def known() -> list[str]:
+    """The scenario names that resolve: those of ./scenarios/ and the bundled ones."""
+    return sorted({p.stem for folder in (SCENARIO_DIR, defaults.SCENARIOS)
+                   for p in folder.glob("*.toml")})
+
+
+REQUIRED = Bare("(required)")
+DURATION = "duration_s"
+"""A range's upper end that is the scenario's own ``duration_s``."""
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of a scenario table: what it means, its type and unit, its rule (a number in
+    [lo, hi], inclusive, ``hi = DURATION``: up to the scenario's duration; or one of
+    ``choices``) and its default (REQUIRED: none)."""
+
+    meaning: str
+    type: str = "number"
+    unit: str = ""
+    lo: float | None = None
+    hi: float | str | None = None
+    choices: tuple[str, ...] = ()
+    default: Any = REQUIRED
+
+
+KEYS: dict[str, Key] = {
+    "scenario.name": Key("names the run folder (runs/<name>-<time>/) and the reports", "string",
+                         default=Bare("the file's name without .toml")),
+    "scenario.description": Key("one line that reports show", "string", default=""),
+    "scenario.duration_s": Key("length of the run", unit="s", lo=0.1),
+    "moves.at_s": Key("when the move starts", unit="s", lo=0.0, hi=DURATION),
+    "moves.to_rad": Key("tip reference at the move's end", unit="rad", lo=-3.0, hi=3.0),
+    "moves.duration_s": Key("how long the move takes (0: a step)", unit="s", lo=0.0, hi=60.0,
+                            default=0.4),
+    "moves.shape": Key("the reference's path from the present value to to_rad", "string",
+                       choices=SHAPES, default="quintic"),
+    "events.at_s": Key("when the event is applied", unit="s", lo=0.0, hi=DURATION),
+    "events.kind": Key("what happens: an event kind (protocol.faults)", "string"),
+    "events.value": Key("the new value, in the kind's unit and range"),
+    "events.frame_id": Key("the DBC frame id to corrupt, e.g. 0x181", "integer",
+                           default=Bare("(corrupt only, and required there)")),
+    "expect.metric": Key("what is bounded: a metric name (METRICS)", "string"),
+    "expect.op": Key("how the run's value must compare with bound", "string", choices=OPS),
+    "expect.bound": Key("the bound, in the metric's unit"),
+    "expect.mode": Key("the runs it judges: sil (hil sim), hil (hil run) or both", "string",
+                       choices=MODES, default="both"),
+}
+"""Every key of the scenario tables (``table.key``), as validated by :func:`load`."""
 TABLES: dict[str, tuple[str, ...] | None] = {
     "scenario": ("name", "description", "duration_s"),
     "config": None, "compare": None,  # hil.toml keys (rig.config.RULES)

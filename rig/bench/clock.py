@@ -55,7 +55,8 @@ def run_clock_bench(args: argparse.Namespace) -> int:
 
 def _start_processes(args: argparse.Namespace, ports: dict[str, int], summary: Path) -> list:
     py = [sys.executable, "-m"]
-    common = ["--config", args.config, *sum((["--set", o] for o in args.overrides), [])]
+    common = ["--config", str(config.locate(args.config)),
+              *sum((["--set", o] for o in args.overrides), [])]
     emulator = [*py, "rig.cli.main", "emulator", *common, "--quiet", "--duration",
                 str(args.duration + 1.0), "--summary", str(summary),
                 "--set", f"bus.port={ports['rig']}"]

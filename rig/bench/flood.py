@@ -52,7 +52,8 @@ def _one_run(args: argparse.Namespace, bus_cfg: dict[str, Any], frames: int,
              flood_s: float) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         summary, trace = Path(tmp) / "emulator.json", Path(tmp) / "truth.csv"
-        cmd = [sys.executable, "-m", "rig.cli.main", "emulator", "--config", args.config,
+        cmd = [sys.executable, "-m", "rig.cli.main", "emulator",
+               "--config", str(config.locate(args.config)),
                *sum((["--set", o] for o in args.overrides), []), "--set",
                f"bus.port={bus_cfg['port']}", "--quiet", "--summary", str(summary),
                "--trace", str(trace)]

@@ -21,20 +21,21 @@ from rig.cli import (
     fault,
     gateway,
     identify,
+    init,
     keys,
     run,
     sim,
 )
 from rig.process import die_with_parent
 
-SUBCOMMANDS = (run, sim, emulator, gateway, controller, console, fault, identify, design, bench,
-               keys)
+SUBCOMMANDS = (init, run, sim, emulator, gateway, controller, console, fault, identify, design,
+               bench, keys)
 
 
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--config", default="hil.toml", metavar="FILE",
-                        help="configuration file (default ./hil.toml)")
+    common.add_argument("--config", default=None, metavar="FILE",
+                        help="configuration file (default ./hil.toml, else the bundled one)")
     common.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a configuration key (repeatable)")
     parser = argparse.ArgumentParser(prog="hil", description="flexhil CAN HIL rig emulator")

@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from protocol.security import LinkSecurity
-from rig import config, scenario
+from rig import config
+from rig.cli import inputs
 from rig.cli.summary import INCOMPLETE, print_run_summary
 
 
@@ -29,22 +30,21 @@ def run(args: argparse.Namespace) -> int:
 
     from rig.runs.pipeline import run_hil
 
-    cfg = config.load(args.config, args.overrides)
-    scen = scenario.load(args.scenario)
-    if not args.no_expectations:
-        scen.require_expectations("hil")
+    cfg, scen, origins = inputs.load(args, "hil")
     run_cfg = scen.config(cfg)  # validate the scenario's overrides before starting anything
     security = LinkSecurity.from_config(run_cfg)  # and the link's security files: hil run
     if security.on:  # starts the gateway (listening) and is a client of it
         security.tls_settings(listen=True)
         security.tls_settings(listen=False)
+    inputs.tell(origins)
     holder: list[Any] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda number, _: holder and holder[0].stop(
             f"interrupted by {signal.Signals(number).name}"))
     with Progress(transient=False) as bar:
         task = bar.add_task(f"{scen.name} (hil, {scen.duration_s:.0f} s)", total=1.0)
-        body, folder = run_hil(scen, cfg, args.config, args.overrides, Path(args.runs),
+        body, folder = run_hil(scen, cfg, str(config.locate(args.config)), args.overrides,
+                               Path(args.runs),
                                lambda f: bar.update(task, completed=f), holder.append)
         if not body.get("cut_short"):
             bar.update(task, completed=1.0)

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rig import config, scenario
+from rig import config
+from rig.cli import inputs
 from rig.cli.summary import INCOMPLETE, print_run_summary
 from rig.process import Interrupts
 
@@ -25,10 +26,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = config.load(args.config, args.overrides)
-    scen = scenario.load(args.scenario)
-    if not args.no_expectations:
-        scen.require_expectations("sil")
+    cfg, scen, origins = inputs.load(args, "sil")
     # --set wins over the scenario's [config] (as in hil run, where it comes last)
     cli = dict(config.parse_override(item) for item in args.overrides)
     scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
@@ -39,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rig.runs.pipeline import run_sil
 
+    inputs.tell(origins)
     body, folder = run_sil(scen, cfg, Path(args.runs), progress, not args.no_compare,
                            Interrupts())
     print("", file=sys.stderr)

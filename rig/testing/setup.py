@@ -1,0 +1,77 @@
+"""The configuration of one test: the rig folder's hil.toml with a bus port and a link endpoint
+no other test uses, as ``--set`` items for processes and as a validated dict."""
+
+from __future__ import annotations
+
+import dataclasses
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rig import config, scenario
+
+LOOPBACK = "127.0.0.1"
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port of the loopback interface that nothing listens on now (TCP or UDP ``kind``)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class HilConfig:
+    """``path``: the hil.toml used; ``overrides``: ``KEY=VALUE`` items on top of it (the test's
+    ports first); ``folder``: the rig folder, where scenario names are looked up first."""
+
+    path: Path
+    folder: Path
+    overrides: list[str] = field(default_factory=list)
+
+    @classmethod
+    def for_folder(cls, folder: Path) -> HilConfig:
+        """The folder's hil.toml (else the bundled one) on a free bus port and link endpoint."""
+        own = folder / "hil.toml"
+        path = own if own.is_file() else config.locate(None)
+        ports = [f"bus.port={free_port(socket.SOCK_DGRAM)}",
+                 f"link.endpoint=tcp/{LOOPBACK}:{free_port()}"]
+        return cls(path.resolve(), folder, ports)
+
+    @property
+    def cfg(self) -> dict[str, Any]:
+        """The validated configuration (rig.config.load)."""
+        return config.load(self.path, self.overrides)
+
+    def with_sets(self, *items: str) -> HilConfig:
+        """A copy with more ``KEY=VALUE`` overrides."""
+        return HilConfig(self.path, self.folder, [*self.overrides, *items])
+
+    def set_args(self) -> list[str]:
+        """The overrides as command-line arguments of a ``hil`` process."""
+        return [arg for item in self.overrides for arg in ("--set", item)]
+
+    def scenario(self, name_or_path: str | Path, sets: tuple[str, ...] = ()) -> scenario.Scenario:
+        """A scenario by path, or by name from the folder's scenarios/ first, then as ``hil``
+        finds it (rig.scenario.find); ``sets`` win over its [config], as with ``hil sim``."""
+        own = self.folder / "scenarios" / f"{name_or_path}.toml"
+        scen = scenario.load(str(own if own.is_file() else name_or_path))
+        cli = dict(config.parse_override(item) for item in sets)
+        return dataclasses.replace(scen, overrides={**scen.overrides, **cli})
+
+
+@dataclass
+class RunResult:
+    """A finished run: its metrics.json body and its run folder."""
+
+    body: dict[str, Any]
+    folder: Path
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.body.get("passed"))
+
+    def failed(self) -> list[dict[str, Any]]:
+        """The expectations that did not hold."""
+        return [x for x in self.body.get("expectations", []) if not x["ok"]]
