@@ -4,7 +4,7 @@ PY     := $(VENV)/bin/python
 HIL    := $(VENV)/bin/hil
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup run test test-fast test-hil lint bench clean
+.PHONY: setup run test test-fast test-hil lint bench docs clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -34,6 +34,10 @@ test-hil: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
+
+## docs/scenarios.md and the generated parts of docs/controller-under-test.md, from the code
+docs: $(STAMP)
+	$(PY) -m rig.docs
 
 bench: $(STAMP)
 	$(HIL) bench clock

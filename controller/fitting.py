@@ -9,6 +9,12 @@ so a fit never holds a controller step. ``estimator.fit_runner`` says where the 
   instead of 0.4 ms, and the tick loop fell behind its sensors).
 - ``thread``: one worker thread (the interpreter's switch interval is cut to 0.5 ms).
 - ``inline``: in the tick thread, inside the step (the SIL loop's way).
+
+The worker's timing is the only non-determinism of the controller process, so the runner reports
+each fit job's fate with the supervisor's tick count at that moment (``on_event(core_tick,
+event)``, event in FIT_EVENTS): ``taken`` (the job's snapshot was taken, after that tick's step),
+``applied`` (its result installed, between two steps) or ``failed`` (the worker failed: fits run
+inline from then on). ``hil replay`` (rig.runs.replay) repeats them at the same ticks.
 """
 
 from __future__ import annotations
@@ -19,10 +25,12 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any
 
 RUNNERS = ("process", "thread", "inline")
+TAKEN, APPLIED, FAILED = FIT_EVENTS = ("taken", "applied", "failed")
 SWITCH_INTERVAL_S = 0.0005
 PR_SET_PDEATHSIG = 1
 
@@ -65,10 +73,13 @@ def _executor(runner: str) -> Executor | None:
 
 
 class FitRunner:
-    """Runs ``supervisor``'s delay fits in one worker (``runner`` in RUNNERS), one at a time."""
+    """Runs ``supervisor``'s delay fits in one worker (``runner`` in RUNNERS), one at a time;
+    ``on_event`` gets (core tick, event) for each FIT_EVENTS event (module docstring)."""
 
-    def __init__(self, supervisor: Any, runner: str = "process") -> None:
+    def __init__(self, supervisor: Any, runner: str = "process",
+                 on_event: Callable[[int, str], None] | None = None) -> None:
         self.supervisor = supervisor
+        self.on_event = on_event
         self.runner = runner
         self._pool = _executor(runner)
         self.offloaded = self._pool is not None
@@ -89,6 +100,7 @@ class FitRunner:
         job = self.supervisor.take_fit_job()
         if job is not None:
             self._future = self._pool.submit(_timed, job)
+            self._event(TAKEN)
 
     def wait_ready(self, timeout_s: float) -> bool:
         """Wait (at most ``timeout_s`` [s]) for the worker to have started and imported the
@@ -119,6 +131,11 @@ class FitRunner:
             result, elapsed = outcome
             self.durations_s.append(elapsed)
             self.supervisor.apply_fit_result(result)
+            self._event(APPLIED)
+
+    def _event(self, event: str) -> None:
+        if self.on_event is not None:
+            self.on_event(self.supervisor.tick, event)
 
     def _fall_back(self, err: BaseException) -> None:
         print(f"controller: delay fits in the {self.runner} worker failed "
@@ -127,6 +144,7 @@ class FitRunner:
         self.failures += 1
         self.runner, self.offloaded = "inline", False
         self.supervisor.inline_fit = True
+        self._event(FAILED)
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None

@@ -8,7 +8,9 @@ sensors then supersede those holds at the drive (emulator.drive.SetPointQueue). 
 sensors never came are filled with interpolated sensors (gaps up to MAX_FILL_TICKS) or coasted
 (longer), so the estimators keep the plant's time axis. The Enable / FaultReset bits come from
 the drive state in DRIVE_STATUS (controller.commander). Delay fits run beside the tick loop
-(controller.fitting).
+(controller.fitting). What ``hil replay`` needs beyond the steps goes to ``record_event`` as
+(core tick, event): the fit events (controller.fitting.FIT_EVENTS) and REFERENCE, the operator's
+reference replacing the stand-in held since the start.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
 MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
 MAX_FILL_TICKS = 50  # gaps up to this (0.1 s) are filled with interpolated sensors, longer coasted
+REFERENCE = "reference"  # the event of the operator's reference taking over (take_over_reference)
 
 
 class StepRow(NamedTuple):
@@ -60,9 +63,9 @@ class StepRow(NamedTuple):
     mu_hat: float
     omega_ratio: float
     tau_ratio: float
-    omega_locked: int
-    tau_locked: int
-    identifying: int
+    omega_locked: float  # 0/1, nan: not reported (a controller under test)
+    tau_locked: float
+    identifying: float
     step_us: float
     stale: int
     core_tick: int
@@ -75,17 +78,19 @@ class ControllerNode:
     def __init__(self, cfg: dict[str, Any], bus: can.BusABC, core: ControllerCore,
                  reference: Callable[[], float | None] = lambda: 0.0,
                  publish: Callable[[dict[str, Any]], None] | None = None,
-                 record: Callable[[StepRow], None] | None = None) -> None:
+                 record: Callable[[StepRow], None] | None = None,
+                 record_event: Callable[[int, str], None] | None = None) -> None:
         """``publish`` gets the telemetry every TELEMETRY_EVERY steps, ``record`` every step
-        (e.g. a rig.records.tickcsv writer's ``write``)."""
+        (e.g. a rig.records.tickcsv writer's ``write``), ``record_event`` the events between
+        steps (module docstring)."""
         self.bus, self.core, self.reference, self.publish = bus, core, reference, publish
-        self.record = record
+        self.record, self.record_event = record, record_event
         self.stale_s = cfg["timing"]["sensor_stale_s"]
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.commander = DriveCommander()
         self.limiter = SetPointLimiter.from_config(cfg, TS_S)
-        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"])
+        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"], record_event)
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
@@ -177,11 +182,11 @@ class ControllerNode:
         self.fits.submit_if_wanted()
         self._last_sensor, self._stale, self._holds_since_step = now, False, 0
         self.steps += 1
-        self._send(u, now, tick)
+        sent = self._send(u, now, tick)
         if self.record or (self.publish and self.steps % TELEMETRY_EVERY == 0):
             tel = self.core.telemetry()
             if self.record:
-                self._record(tick, now, r, u, theta_m, gauge, tel, step_us)
+                self._record(tick, now, r, sent, theta_m, gauge, tel, step_us)
             if self.publish and self.steps % TELEMETRY_EVERY == 0:
                 self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
                               "stale": self._stale, "steps": self.steps})
@@ -198,6 +203,8 @@ class ControllerNode:
         if self._r_hold is not None:
             self.core.supervisor.take_over_reference(r)
             self._r_hold = None
+            if self.record_event:
+                self.record_event(self.core.supervisor.tick, REFERENCE)
         return r
 
     def _fill(self, gap: int, r: float, theta_m: float, gauge: float) -> None:
@@ -226,16 +233,18 @@ class ControllerNode:
             self.bus.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,
                                              UptimeMs=round((now - self._t0) * 1000)))
 
-    def _send(self, u: float, now: float, stamp: int) -> None:
+    def _send(self, u: float, now: float, stamp: int) -> float:
         """Send set point ``u`` [rad] stamped with the SYNC tick it answers (``stamp``): the
-        sensors' tick for a step, the tick it stands in for for a held output."""
+        sensors' tick for a step, the tick it stands in for for a held output; returns the set
+        point sent, after the limiter (nan: none)."""
         if u != u:
-            return
+            return u
         u = self.limiter.limit(stamp, u)
         enable, reset = self.commander.bits()
         self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
                                          FaultReset=int(reset), SyncTick=stamp % TICK_STAMP_MODULO))
         self._last_sent = now
+        return u
 
     def _record(self, tick: int, now: float, r: float, u: float, theta_m: float, gauge: float,
                 tel: dict[str, Any], step_us: float) -> None:
@@ -243,6 +252,11 @@ class ControllerNode:
         self.record(StepRow(tick, round(now - self._t0, 6), r, u, theta_m, gauge,
                             tel["tip_estimate_rad"], tel["omega_hat"], tel["k_hat"],
                             tel["tau_hat"], tel["mu_hat"], tel["omega_ratio"], tel["tau_ratio"],
-                            int(tel["omega_locked"]), int(tel["tau_locked"]),
-                            int(tel["identifying"]), round(step_us, 1), int(self._stale),
+                            _flag(tel["omega_locked"]), _flag(tel["tau_locked"]),
+                            _flag(tel["identifying"]), round(step_us, 1), int(self._stale),
                             int(tel["tick"]) - 1))
+
+
+def _flag(value: Any) -> float | int:
+    """A telemetry flag as 0/1, or nan when the controller under test does not report it."""
+    return value if value != value else int(value)

@@ -30,7 +30,8 @@ class FaultKind:
     the name) within [low, high] (inclusive; ``whole``: a count), the ``owner`` that applies it
     (GATEWAY, EMULATOR, SENDER of the frame, or RUN for ``hil run`` itself), its scenario event
     kind (every kind is scriptable; ``corrupt`` events name their frame), the hil.toml key it
-    changes and the unit suffixes the command line accepts after the number."""
+    changes, the unit suffixes the command line accepts after the number, and for users (the
+    docs) the value's unit and what the fault does."""
 
     name: str
     field: str
@@ -41,6 +42,8 @@ class FaultKind:
     config_key: str | None = None
     suffixes: tuple[str, ...] = ()
     whole: bool = False
+    unit: str = ""
+    doc: str = ""
 
     @property
     def rule(self) -> str:
@@ -82,22 +85,31 @@ class FaultValueError(InputError):
 
 
 KINDS: dict[str, FaultKind] = {k.name: k for k in (
-    FaultKind("delay", "delay_s", 0.0, 5.0, GATEWAY, "delay", "link.forward_delay_s", ("s",)),
+    FaultKind("delay", "delay_s", 0.0, 5.0, GATEWAY, "delay", "link.forward_delay_s", ("s",),
+              unit="s", doc="the forward (console -> rig) link delay from then on"),
     FaultKind("return-delay", "return_delay_s", 0.0, 5.0, GATEWAY, "return_delay",
-              "link.return_delay_s", ("s",)),
-    FaultKind("link-cut", "cut_s", 0.001, 60.0, GATEWAY, "link_cut", None, ("s",)),
-    FaultKind("jitter", "jitter_s", 0.0, 0.5, GATEWAY, "jitter", "link.jitter_s", ("s",)),
-    FaultKind("loss", "loss", 0.0, 1.0, GATEWAY, "loss", "link.loss"),
+              "link.return_delay_s", ("s",), unit="s",
+              doc="the return (rig -> console) link delay from then on"),
+    FaultKind("link-cut", "cut_s", 0.001, 60.0, GATEWAY, "link_cut", None, ("s",), unit="s",
+              doc="both directions of the link lose every frame for this long"),
+    FaultKind("jitter", "jitter_s", 0.0, 0.5, GATEWAY, "jitter", "link.jitter_s", ("s",),
+              unit="s", doc="uniform jitter amplitude of both directions (order kept)"),
+    FaultKind("loss", "loss", 0.0, 1.0, GATEWAY, "loss", "link.loss", unit="probability",
+              doc="each frame of either direction is lost with this probability"),
     FaultKind("payload", "payload_kg", 0.001, 10.0, EMULATOR, "payload", "plant.payload_kg",
-              ("kg",)),
+              ("kg",), unit="kg", doc="the tip payload mass from then on"),
     FaultKind("gauge-offset", "offset_nm", -5.0, 5.0, EMULATOR, "gauge_offset", "gauge.offset_nm",
-              TORQUE),
+              TORQUE, unit="N·m", doc="the strain gauge's offset from then on"),
     FaultKind("gauge-drift", "drift_nm_per_s", -1.0, 1.0, EMULATOR, "gauge_drift",
-              "gauge.drift_nm_per_s", ("/s", *(f"{t}/s" for t in TORQUE))),
+              "gauge.drift_nm_per_s", ("/s", *(f"{t}/s" for t in TORQUE)), unit="N·m/s",
+              doc="the rate at which the gauge's offset drifts from then on"),
     FaultKind("gauge-noise", "noise_std_nm", 0.0, 1.0, EMULATOR, "gauge_noise",
-              "gauge.noise_std_nm", TORQUE),
-    FaultKind("corrupt", "count", 1, 10_000, SENDER, "corrupt", whole=True),
-    FaultKind("controller-restart", "down_s", 0.0, 60.0, RUN, "controller_restart"),
+              "gauge.noise_std_nm", TORQUE, unit="N·m",
+              doc="the standard deviation of the gauge's white noise from then on"),
+    FaultKind("corrupt", "count", 1, 10_000, SENDER, "corrupt", whole=True, unit="frames",
+              doc="the next COUNT frames of one frame id go out with a bad CRC"),
+    FaultKind("controller-restart", "down_s", 0.0, 60.0, RUN, "controller_restart", unit="s",
+              doc="hil run kills the controller and starts a new one this long after"),
 )}
 COMMANDS = tuple(name for name, kind in KINDS.items() if kind.command)
 """The kinds ``hil fault`` takes."""

@@ -82,6 +82,9 @@ RULES: dict[str, tuple[type, Any]] = {
     "estimator.tau_max_s": (float, (0.01, 5.0)),
     "estimator.fit_every_ticks": (int, (1, 1000)),
     "controller.realtime_priority": (int, (0, 99)),
+    "controller.kind": (str, ("builtin", "external", "python")),
+    "controller.factory": (str, None),
+    "controller.external_wait_s": (float, (1.0, 3600.0)),
     "sil.stall_rate_hz": (float, (0.0, 500.0)),
     "sil.stall_mean_s": (float, (0.0, 1.0)),
     "estimator.fit_runner": (str, ("process", "thread", "inline")),
@@ -240,12 +243,23 @@ def validate(data: dict[str, Any], source: str = "hil.toml",
 
 def _check_together(source: str, data: dict[str, Any]) -> None:
     """Rules across keys."""
+    ctl = data["controller"]
+    if ctl["kind"] == "python" and not _factory_spec(ctl["factory"]):
+        raise ConfigError(source, "controller.factory", ctl["factory"],
+                          'must be "package.module:callable" when controller.kind = "python"')
     lead, most = data["link"]["playout_lead_s"], data["timing"]["set_point_max_lead_s"]
     if lead + LEAD_MARGIN_S >= most:
         raise ConfigError(source, "link.playout_lead_s", lead,
                           f"must be < timing.set_point_max_lead_s - {LEAD_MARGIN_S:g} s "
                           f"({most - LEAD_MARGIN_S:g}): the drive drops commands due further "
                           "ahead, and one lands up to two ticks more ahead than the lead")
+
+
+def _factory_spec(spec: str) -> bool:
+    """``package.module:callable`` (dotted names on both sides of one colon)."""
+    module, colon, name = spec.strip().partition(":")
+    return bool(colon) and all(part.isidentifier() for part in (*module.split("."),
+                                                                  *name.split(".")))
 
 
 def _flatten(node: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:

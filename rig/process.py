@@ -7,6 +7,7 @@ from __future__ import annotations
 import ctypes
 import os
 import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -94,3 +95,15 @@ def log_line(text: str) -> None:
     sys.stdout.write(f"{time.strftime('%H:%M:%S', time.localtime(now))}."
                      f"{int(now % 1 * 1000):03d} {text}\n")
     sys.stdout.flush()
+
+
+def stop_child(proc: subprocess.Popen, timeout_s: float) -> int:
+    """Ask a child process to stop (SIGTERM), wait ``timeout_s`` [s] for it, then kill it;
+    its exit status."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()

@@ -17,7 +17,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from protocol.errors import MISSING, Bare, ScenarioError
 from protocol.faults import EVENTS, owner
@@ -26,31 +26,54 @@ from rig import config, defaults
 SCENARIO_DIR = Path("scenarios")
 SHAPES = ("quintic", "ramp", "step")
 OPS = ("<=", ">=", "<", ">", "==")
+
+
+class Metric(NamedTuple):
+    """A figure an expectation may bound: its unit, what it is, and the runs that compute it
+    (MODES: an expectation on a metric its run lacks fails as not computed)."""
+
+    unit: str
+    meaning: str
+    computed_in: str = "both"
+
+
 METRICS = {  # the figures an expectation may bound (rig.runs.metrics computes them)
-    "omega.lock_after_onset_s": "first omega lock, s after the motor onset of its move",
-    "omega.lock_error_pct": "|error| of the first omega lock [%]",
-    "tau.lock_after_onset_s": "first tau lock, s after the motor onset of its move",
-    "tau.lock_error_pct": "|error| of the first tau lock [%] (round trip)",
-    "moves.overshoot_pct_max": "largest overshoot of the tuned moves [%] (see _tuned_moves)",
-    "moves.settling_excess_s_max": "largest (settling time - true delay) of the tuned moves",
-    "events.move_settling_s_max": "largest settling time of the first move after each event",
-    "events.ripple_growth_max": "largest growth of the tip ripple between an event and the next"
-                                " move (late / early peak-to-peak; <= 1: not growing)",
-    "moves.steady_state_error_rad_max": "largest |mean tip error| over 1 s, 10 s after a move",
-    "moves.final_ripple_rad_max": "largest tip peak-to-peak over the last 2 s of a rest",
-    "events.relock_after_onset_s_max": "latest relock (omega and tau) after the next move's onset",
-    "events.relock_omega_error_pct_max": "largest |omega error| at relock [%]",
-    "events.relock_tau_error_pct_max": "largest |tau error| at relock [%]",
-    "outage.faulted": "1 when the drive faulted (watchdog) during every link/controller outage",
-    "outage.recovered_after_s_max": "latest return to ENABLED after an outage and its fault [s]",
-    "outage.hold_motion_rad_max": "largest motor motion while the drive held after an outage",
-    "sim.realtime_factor": "simulated time / wall time",
-    "bus.lost_frames": "frames lost on the bus (HIL only)",
-    "timing.late_ticks": "late rig ticks (HIL only)",
-    "safety.saturated": "set points the controller clamped to the drive's envelope",
-    "safety.implausible": "set points the drive dropped as implausible (outside its envelope)",
-    "safety.drive_faults": "times the drive faulted (watchdog, implausible set points, following "
-                           "error)",
+    "omega.lock_after_onset_s": Metric("s", "first omega lock, after the motor onset of its move"),
+    "omega.lock_error_pct": Metric("%", "|error| of the first omega lock"),
+    "tau.lock_after_onset_s": Metric("s", "first tau lock, after the motor onset of its move"),
+    "tau.lock_error_pct": Metric("%", "|error| of the first tau lock (round trip)"),
+    "moves.overshoot_pct_max": Metric("%", "largest overshoot of the tuned moves (made with "
+                                      "omega and tau locked on the present plant)"),
+    "moves.settling_excess_s_max": Metric("s", "largest (5 % settling time - true delay) of "
+                                          "the tuned moves"),
+    "events.move_settling_s_max": Metric("s", "largest settling time of the first move after "
+                                         "each payload, delay or return_delay change"),
+    "events.ripple_growth_max": Metric("ratio", "largest growth of the tip ripple between such "
+                                       "a change and the next move (late / early peak-to-peak; "
+                                       "<= 1: not growing)"),
+    "moves.steady_state_error_rad_max": Metric("rad", "largest |mean tip error| over 1 s, "
+                                               "10 s after a move"),
+    "moves.final_ripple_rad_max": Metric("rad", "largest tip peak-to-peak over the last 2 s of "
+                                         "a rest"),
+    "events.relock_after_onset_s_max": Metric("s", "latest relock (omega and tau) after the "
+                                              "next move's onset"),
+    "events.relock_omega_error_pct_max": Metric("%", "largest |omega error| at relock"),
+    "events.relock_tau_error_pct_max": Metric("%", "largest |tau error| at relock"),
+    "outage.faulted": Metric("0 / 1", "1 when the drive faulted (watchdog) during every link "
+                             "or controller outage"),
+    "outage.recovered_after_s_max": Metric("s", "latest return to ENABLED after an outage and "
+                                           "its fault"),
+    "outage.hold_motion_rad_max": Metric("rad", "largest motor motion while the drive held "
+                                         "after an outage"),
+    "sim.realtime_factor": Metric("ratio", "simulated time / wall time", "sil"),
+    "bus.lost_frames": Metric("frames", "frames lost on the bus", "hil"),
+    "timing.late_ticks": Metric("ticks", "late rig ticks", "hil"),
+    "safety.saturated": Metric("set points", "set points the controller clamped to the "
+                               "drive's envelope"),
+    "safety.implausible": Metric("set points", "set points the drive dropped as implausible "
+                                 "(outside its envelope)"),
+    "safety.drive_faults": Metric("faults", "times the drive faulted (watchdog, implausible "
+                                  "set points, following error)"),
 }
 
 
@@ -186,8 +209,8 @@ DURATION = "duration_s"
 @dataclass(frozen=True)
 class Key:
     """One key of a scenario table: what it means, its type and unit, its rule (a number in
-    [lo, hi], inclusive, ``hi = DURATION``: up to the scenario's duration; or one of
-    ``choices``) and its default (REQUIRED: none)."""
+    [lo, hi], inclusive, ``hi = DURATION``: up to the scenario's duration; one of ``choices``;
+    or as ``rule`` says, checked by :func:`load`) and its default (REQUIRED: none)."""
 
     meaning: str
     type: str = "number"
@@ -196,6 +219,7 @@ class Key:
     hi: float | str | None = None
     choices: tuple[str, ...] = ()
     default: Any = REQUIRED
+    rule: str = ""
 
 
 KEYS: dict[str, Key] = {
@@ -210,11 +234,12 @@ KEYS: dict[str, Key] = {
     "moves.shape": Key("the reference's path from the present value to to_rad", "string",
                        choices=SHAPES, default="quintic"),
     "events.at_s": Key("when the event is applied", unit="s", lo=0.0, hi=DURATION),
-    "events.kind": Key("what happens: an event kind (protocol.faults)", "string"),
-    "events.value": Key("the new value, in the kind's unit and range"),
-    "events.frame_id": Key("the DBC frame id to corrupt, e.g. 0x181", "integer",
-                           default=Bare("(corrupt only, and required there)")),
-    "expect.metric": Key("what is bounded: a metric name (METRICS)", "string"),
+    "events.kind": Key("what happens", "string", rule="an event kind (protocol.faults)"),
+    "events.value": Key("the event's value, in the kind's unit", rule="the kind's range"),
+    "events.frame_id": Key("the frame to corrupt, e.g. 0x181", "integer",
+                           default=Bare("(corrupt only, and required there)"),
+                           rule="a frame id of the DBC"),
+    "expect.metric": Key("what is bounded", "string", rule="a metric name (METRICS)"),
     "expect.op": Key("how the run's value must compare with bound", "string", choices=OPS),
     "expect.bound": Key("the bound, in the metric's unit"),
     "expect.mode": Key("the runs it judges: sil (hil sim), hil (hil run) or both", "string",
@@ -222,13 +247,10 @@ KEYS: dict[str, Key] = {
 }
 """Every key of the scenario tables (``table.key``), as validated by :func:`load`."""
 TABLES: dict[str, tuple[str, ...] | None] = {
-    "scenario": ("name", "description", "duration_s"),
-    "config": None, "compare": None,  # hil.toml keys (rig.config.RULES)
-    "moves": ("at_s", "to_rad", "duration_s", "shape"),
-    "events": ("at_s", "kind", "value", "frame_id"),
-    "expect": ("metric", "op", "bound", "mode"),
-}
-"""The tables of a scenario file and their keys; anything else is an error."""
+    table: tuple(k.partition(".")[2] for k in KEYS if k.startswith(table + ".")) or None
+    for table in ("scenario", "config", "compare", "moves", "events", "expect")}
+"""The tables of a scenario file and their keys (KEYS; None: hil.toml keys, rig.config.RULES);
+anything else is an error."""
 ARRAYS = ("moves", "events", "expect")
 TABLE = Bare("(table)")
 
@@ -243,7 +265,7 @@ def load(name_or_path: str) -> Scenario:
         raise ScenarioError(src, "(file)", str(path), f"not valid TOML: {err}") from None
     _check_layout(src, data)
     head = data.get("scenario", {})
-    duration = _number(src, "scenario.duration_s", head.get("duration_s"), lo=0.1)
+    duration = _field(src, "scenario", head, "scenario.duration_s")
     moves = tuple(_move(src, i, m, duration) for i, m in enumerate(data.get("moves", [])))
     events = tuple(_event(src, i, e, duration) for i, e in enumerate(data.get("events", [])))
     expectations = tuple(_expect(src, i, e) for i, e in enumerate(data.get("expect", [])))
@@ -288,15 +310,23 @@ def _number(src: str, key: str, value: Any, lo: float | None = None,
     return float(value)
 
 
+def _field(src: str, where: str, row: dict[str, Any], spec: str,
+           duration: float = math.inf) -> float:
+    """The number of ``row`` for key ``spec`` of KEYS (its default when absent) in its range."""
+    key, name = KEYS[spec], spec.partition(".")[2]
+    hi = duration if key.hi == DURATION else key.hi
+    value = row.get(name, None if key.default is REQUIRED else key.default)
+    return _number(src, f"{where}.{name}", value, key.lo, hi)
+
+
 def _move(src: str, i: int, m: dict[str, Any], duration: float) -> Move:
     key = f"moves[{i}]"
-    shape = m.get("shape", "quintic")
+    shape = m.get("shape", KEYS["moves.shape"].default)
     if shape not in SHAPES:
         raise ScenarioError(src, f"{key}.shape", shape, "must be one of " + ", ".join(SHAPES))
-    return Move(at_s=_number(src, f"{key}.at_s", m.get("at_s"), 0.0, duration),
-                to_rad=_number(src, f"{key}.to_rad", m.get("to_rad"), -3.0, 3.0),
-                duration_s=_number(src, f"{key}.duration_s", m.get("duration_s", 0.4), 0.0, 60.0),
-                shape=shape)
+    return Move(at_s=_field(src, key, m, "moves.at_s", duration),
+                to_rad=_field(src, key, m, "moves.to_rad"),
+                duration_s=_field(src, key, m, "moves.duration_s"), shape=shape)
 
 
 def _event(src: str, i: int, e: dict[str, Any], duration: float) -> Event:
@@ -319,7 +349,7 @@ def _event(src: str, i: int, e: dict[str, Any], duration: float) -> Event:
         except (KeyError, TypeError):
             raise ScenarioError(src, f"{key}.frame_id", frame_id,
                                 "must be a frame id of the DBC") from None
-    return Event(at_s=_number(src, f"{key}.at_s", e.get("at_s"), 0.0, duration), kind=kind,
+    return Event(at_s=_field(src, key, e, "events.at_s", duration), kind=kind,
                  value=value, frame_id=frame_id)
 
 
@@ -331,7 +361,7 @@ def _expect(src: str, i: int, e: dict[str, Any]) -> Expectation:
                             "unknown metric (see rig.scenario.METRICS)" + _hint(metric, METRICS))
     if op not in OPS:
         raise ScenarioError(src, f"{key}.op", op, "must be one of " + ", ".join(OPS))
-    mode = e.get("mode", "both")
+    mode = e.get("mode", KEYS["expect.mode"].default)
     if mode not in MODES:
         raise ScenarioError(src, f"{key}.mode", mode, "must be one of " + ", ".join(MODES))
     return Expectation(metric=metric, op=op, bound=_number(src, f"{key}.bound", e.get("bound")),

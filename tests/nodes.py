@@ -14,6 +14,7 @@ import zenoh
 
 from protocol.link import LinkKeys
 from protocol.sessions import session_config, wait_alive
+from rig.process import stop_child
 
 RIG = LinkKeys("bench1")  # hil.toml rig.name
 STOP_TIMEOUT_S = 20.0
@@ -71,13 +72,7 @@ class Nodes:
 
     def stop(self, proc: subprocess.Popen) -> int:
         """Ask ``proc`` to stop (SIGTERM), wait for it (kill it after STOP_TIMEOUT_S)."""
-        if proc.poll() is None:
-            proc.terminate()
-        try:
-            return proc.wait(STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait()
+        return stop_child(proc, STOP_TIMEOUT_S)
 
     def stop_all(self) -> None:
         """Stop every process still running, the last started first."""

@@ -18,6 +18,7 @@ import can
 
 from controller.core import ControllerCore
 from controller.node import ControllerNode, StepRow
+from controller.under_test import build_core
 from protocol.bus import open_bus
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
@@ -28,6 +29,7 @@ from rig.process import stop_on_signals, tune_for_realtime
 from rig.records.tickcsv import TickCsvWriter
 from rig.zenoh_bus import open_link_bus
 
+EVENT_COLUMNS = ("core_tick", "event")  # the --events CSV (controller.node's record_event)
 FIT_WORKER_START_S = 15.0  # the controller waits this long for its fit worker before going alive
 # (hil run waits 30 s for it in all, process start and Zenoh session included)
 
@@ -39,6 +41,8 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S")
     p.add_argument("--trace", default=None, metavar="FILE", help="per-step CSV")
     p.add_argument("--summary", default=None, metavar="FILE", help="final counters as JSON")
+    p.add_argument("--events", default=None, metavar="FILE",
+                   help="CSV of the events between steps (fits, reference take-over) for replay")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
 
@@ -73,6 +77,7 @@ def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
+    core = build_core(cfg)  # a controller that does not load is told before the bus is opened
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
     bus = open_controller_bus(cfg, args.site)
     try:
@@ -85,9 +90,14 @@ def run(args: argparse.Namespace) -> int:
     publisher = session.declare_publisher(keys.telemetry("controller"))
     tuned = tune_for_realtime(cfg["controller"]["realtime_priority"], all_threads=True)
     steps = TickCsvWriter(args.trace, StepRow._fields) if args.trace else None
-    node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference,
+    # a few rows a second, each flushed: a killed controller leaves them all
+    events = TickCsvWriter(args.events, EVENT_COLUMNS, flush_every=1) if args.events else None
+    if not isinstance(core, ControllerCore):  # a user's controller: no delay fits to run
+        cfg = {**cfg, "estimator": {**cfg["estimator"], "fit_runner": "inline"}}
+    node = ControllerNode(cfg, bus, core, reference,
                           lambda values: publisher.put(encode_telemetry(values)),
-                          steps.write if steps else None)
+                          steps.write if steps else None,
+                          (lambda tick, event: events.write((tick, event))) if events else None)
     if not node.fits.wait_ready(FIT_WORKER_START_S):
         print("controller: the fit worker is not up yet; going on", file=sys.stderr)
     token = session.liveliness().declare_token(keys.alive("controller"))  # ready: hil run starts
@@ -106,8 +116,9 @@ def run(args: argparse.Namespace) -> int:
                 entity.undeclare()
         session.close()
         bus.shutdown()
-        if steps:
-            steps.close()
+        for writer in (steps, events):
+            if writer:
+                writer.close()
     if not args.quiet:
         print(json.dumps({k: snapshot[k] for k in ("steps", "stale_sends", "lost_frames")}))
     return 0

@@ -7,6 +7,8 @@ import argparse
 import sys
 from typing import Any
 
+from controller.under_test import load_factory
+from protocol.errors import ConfigError
 from rig import config, scenario
 
 
@@ -20,6 +22,13 @@ def load(args: argparse.Namespace, mode: str
     scen = scenario.load(args.scenario)
     if not args.no_expectations:
         scen.require_expectations(mode)
+    controller = scen.config(cfg)["controller"]
+    if controller["kind"] == "python":  # one that does not import is told before any run
+        load_factory(controller["factory"])
+    if controller["kind"] == "external" and mode == "sil":
+        raise ConfigError("hil.toml", "controller.kind", "external",
+                          "an external controller needs the bus: use hil run (hil sim runs "
+                          "builtin or python controllers)")
     return cfg, scen, f"config {config.origin(path)}; scenario {config.origin(scen.path)}"
 
 

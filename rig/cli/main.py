@@ -23,13 +23,14 @@ from rig.cli import (
     identify,
     init,
     keys,
+    replay,
     run,
     sim,
 )
 from rig.process import die_with_parent
 
-SUBCOMMANDS = (init, run, sim, emulator, gateway, controller, console, fault, identify, design,
-               bench, keys)
+SUBCOMMANDS = (init, run, sim, replay, emulator, gateway, controller, console, fault, identify,
+               design, bench, keys)
 
 
 def build_parser() -> argparse.ArgumentParser:

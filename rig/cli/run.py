@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import argparse
 import signal
-import sys
 from pathlib import Path
 from typing import Any
 
 from protocol.security import LinkSecurity
 from rig import config
-from rig.cli import inputs
-from rig.cli.summary import INCOMPLETE, print_run_summary
+from rig.cli import inputs, summary
+from rig.records.buslog import check_format
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -22,7 +21,20 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", default="runs", metavar="DIR", help="where run folders go")
     p.add_argument("--no-expectations", action="store_true",
                    help="run a scenario without expectations (it passes when it completes)")
+    add_ci_options(p)
+    p.add_argument("--bus-log", default="bus.log", metavar="NAME",
+                   help="the rig bus log; its suffix chooses the format: .log (candump, "
+                        "default bus.log), .blf, .asc, .trc, .mf4 (needs asammdf); a bare name "
+                        "goes in the run folder")
     p.set_defaults(func=run)
+
+
+def add_ci_options(p: argparse.ArgumentParser) -> None:
+    """``--junit FILE`` and ``--json``, shared by ``hil run`` and ``hil sim``."""
+    p.add_argument("--junit", default=None, metavar="FILE",
+                   help="write the expectations as JUnit XML for CI (also when a run fails)")
+    p.add_argument("--json", action="store_true",
+                   help="print the summary as one JSON document on stdout (the rest on stderr)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
 
     from rig.runs.pipeline import run_hil
 
+    summary.check_junit(args.junit)
+    check_format(args.bus_log, "--bus-log")
     cfg, scen, origins = inputs.load(args, "hil")
     run_cfg = scen.config(cfg)  # validate the scenario's overrides before starting anything
     security = LinkSecurity.from_config(run_cfg)  # and the link's security files: hil run
@@ -41,16 +55,14 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda number, _: holder and holder[0].stop(
             f"interrupted by {signal.Signals(number).name}"))
-    with Progress(transient=False) as bar:
-        task = bar.add_task(f"{scen.name} (hil, {scen.duration_s:.0f} s)", total=1.0)
-        body, folder = run_hil(scen, cfg, str(config.locate(args.config)), args.overrides,
-                               Path(args.runs),
-                               lambda f: bar.update(task, completed=f), holder.append)
-        if not body.get("cut_short"):
-            bar.update(task, completed=1.0)
-    print_run_summary(body, folder)
-    if body.get("cut_short"):
-        print(f"hil run: incomplete ({body.get('reason', 'cut short')}); what was recorded is "
-              f"in {folder}", file=sys.stderr)
-        return INCOMPLETE
-    return 0 if body["passed"] else 1
+    with summary.stdout_for_json(args.json):
+        with Progress(transient=False) as bar:
+            task = bar.add_task(f"{scen.name} (hil, {scen.duration_s:.0f} s)", total=1.0)
+            body, folder = run_hil(scen, cfg, str(config.locate(args.config)), args.overrides,
+                                   Path(args.runs),
+                                   lambda f: bar.update(task, completed=f), holder.append,
+                                   bus_log=args.bus_log)
+            if not body.get("cut_short"):
+                bar.update(task, completed=1.0)
+        summary.print_run_summary(body, folder)
+    return summary.finish("run", body, folder, args.junit, args.json)

@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from rig import config
-from rig.cli import inputs
-from rig.cli.summary import INCOMPLETE, print_run_summary
+from rig.cli import inputs, summary
+from rig.cli.run import add_ci_options
 from rig.process import Interrupts
 
 
@@ -22,10 +22,12 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--no-expectations", action="store_true",
                    help="run a scenario without expectations (it passes when it completes)")
     p.add_argument("--no-compare", action="store_true", help="skip the [compare] run")
+    add_ci_options(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    summary.check_junit(args.junit)
     cfg, scen, origins = inputs.load(args, "sil")
     # --set wins over the scenario's [config] (as in hil run, where it comes last)
     cli = dict(config.parse_override(item) for item in args.overrides)
@@ -38,12 +40,9 @@ def run(args: argparse.Namespace) -> int:
     from rig.runs.pipeline import run_sil
 
     inputs.tell(origins)
-    body, folder = run_sil(scen, cfg, Path(args.runs), progress, not args.no_compare,
-                           Interrupts())
-    print("", file=sys.stderr)
-    print_run_summary(body, folder)
-    if body.get("cut_short"):
-        print(f"hil sim: incomplete ({body['reason']}); what was simulated is in {folder}",
-              file=sys.stderr)
-        return INCOMPLETE
-    return 0 if body["passed"] else 1
+    with summary.stdout_for_json(args.json):
+        body, folder = run_sil(scen, cfg, Path(args.runs), progress, not args.no_compare,
+                               Interrupts())
+        print("", file=sys.stderr)
+        summary.print_run_summary(body, folder)
+    return summary.finish("sim", body, folder, args.junit, args.json)

@@ -1,13 +1,23 @@
-"""Text summaries of running processes for the terminal."""
+"""Text summaries of running processes for the terminal, and the end of ``hil run`` / ``hil sim``:
+the summary table, ``--junit FILE`` and ``--json`` (the summary as one JSON document on stdout,
+everything else on stderr)."""
 
 from __future__ import annotations
 
+import contextlib
+import json
+import math
+import sys
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 from rich.table import Table
 
+from protocol.errors import InputError
 from protocol.frames import choice_names
+from rig.runs.metrics import verdict_mark
 
 INCOMPLETE = 3
 """Exit status of ``hil run`` and ``hil sim`` for a run cut short (DESIGN §5): a process died,
@@ -54,7 +64,7 @@ def print_run_summary(body: dict[str, Any], folder: Any) -> None:
         table.add_column(col, justify="right")
     for x in body["expectations"]:
         value = "—" if x["value"] is None else f"{x['value']:.4g}"
-        table.add_row(x["metric"], x["op"], f"{x['bound']:g}", value, "✔" if x["ok"] else "✘")
+        table.add_row(x["metric"], x["op"], f"{x['bound']:g}", value, verdict_mark(x))
     console = Console()
     console.print(table)
     timing = body.get("timing", {})
@@ -64,4 +74,65 @@ def print_run_summary(body: dict[str, Any], folder: Any) -> None:
                       f"p99 {timing['controller_step_p99_us']:.1f} µs")
     for move in body.get("incomplete_moves", []):
         console.print(f"move at {move['start_s']:g} s not scored: {move['why']}")
-    console.print(f"run folder: {folder}  (report: {folder}/report.html)", soft_wrap=True)
+    folder = Path(folder).resolve()  # one plain line, never wrapped: a CI log greps it
+    print(f"run folder: {folder}  (report: {folder / 'report.html'})", flush=True)
+
+
+def check_junit(path: str | None) -> None:
+    """InputError unless ``--junit FILE`` can be written (checked before a run starts)."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.is_dir() or not target.resolve().parent.is_dir():
+        raise InputError(f"--junit {path}: not a file in an existing folder")
+
+
+@contextlib.contextmanager
+def stdout_for_json(on: bool) -> Iterator[None]:
+    """With ``--json`` stdout is kept for the one JSON document: the table, the progress and
+    every other line printed meanwhile go to stderr."""
+    if not on:
+        yield
+        return
+    with contextlib.redirect_stdout(sys.stderr):
+        yield
+
+
+def finish(command: str, body: dict[str, Any], folder: Path, junit: str | None,
+           as_json: bool) -> int:
+    """The end of ``hil run`` / ``hil sim``: the JUnit file, the JSON summary, the exit status
+    (0 every expectation holds, 1 one failed, INCOMPLETE the run was cut short)."""
+    from rig.runs import junit as junit_xml
+
+    code = INCOMPLETE if body.get("cut_short") else (0 if body["passed"] else 1)
+    if code == INCOMPLETE:
+        print(f"hil {command}: incomplete ({body.get('reason', 'cut short')}); what was "
+              f"recorded is in {folder}", file=sys.stderr)
+    if junit is not None:
+        junit_xml.write(Path(junit), body, Path(folder).resolve())
+    if as_json:
+        print(json.dumps(run_json(body, folder, code), indent=1), flush=True)
+    return code
+
+
+def run_json(body: dict[str, Any], folder: Path, code: int) -> dict[str, Any]:
+    """The ``--json`` summary of a run."""
+    folder = Path(folder).resolve()
+    doc = {"passed": bool(body.get("passed")), "cut_short": bool(body.get("cut_short")),
+           "reason": body.get("reason"), "exit_code": code, "scenario": body["scenario"],
+           "mode": body.get("mode"), "run_folder": str(folder),
+           "report": str(folder / "report.html"),
+           "expectations": [{"metric": x["metric"], "op": x["op"], "bound": x["bound"],
+                             "value": _finite(x["value"]), "ok": x["ok"],
+                             **{k: x[k] for k in ("why", "skipped") if k in x}}
+                            for x in body.get("expectations", [])]}
+    if body.get("incomplete_moves"):
+        doc["incomplete_moves"] = body["incomplete_moves"]
+    return doc
+
+
+def _finite(value: Any) -> float | None:
+    """A value as strict JSON takes it (an uncomputed or non-finite value is null)."""
+    if value is None or not math.isfinite(float(value)):
+        return None
+    return float(value)

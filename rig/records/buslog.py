@@ -81,8 +81,10 @@ def frames(path: str | Path, skipped: list[int] | None = None) -> Iterator[can.M
     if Path(path).suffix.lower() == ".log":
         yield from _candump(Path(path), [] if skipped is None else skipped)
         return
+    # an .asc file holds offsets from its start: read them back as wall time, like the others
+    absolute = {"relative_timestamp": False} if Path(path).suffix.lower() == ".asc" else {}
     try:
-        reader = can.LogReader(str(path))
+        reader = can.LogReader(str(path), **absolute)
     except (ValueError, OSError) as err:
         raise InputError(f"{path}: not a readable CAN log ({err})") from None
     with reader:

@@ -16,7 +16,7 @@ from protocol.timing import TS_S
 from rig.records import buslog, jsondoc
 from rig.runs import merge
 from rig.runs import metrics as M
-from rig.runs.orchestrator import RunState
+from rig.runs.orchestrator import BUS_LOG, RunState
 from rig.runs.sil import SimResult
 from rig.scenario import Scenario
 
@@ -60,6 +60,8 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     trace = merge.merge(folder, cfg, files, t0, scenario.duration_s, delays)
     if len(trace["t_s"]) == 0:
         return nothing, None
+    if np.isnan(trace["reference_rad"]).all():  # no controller record (an external one):
+        trace["reference_rad"] = np.array([scenario.reference(t) for t in trace["t_s"]])
     index = {int(k): i for i, k in enumerate(trace["tick"])}
     locks, restarts = ([ev for tr, sm in state.controller_files
                         for ev in merge.controller_events(sm, tr, index, kind)]
@@ -88,7 +90,8 @@ def _judge(body: dict[str, Any], scenario: Scenario, figures: dict[str, Any], mo
            complete: bool = True) -> dict[str, Any]:
     """Add the summary figures, the expectations of ``mode`` and the verdict to ``body``."""
     body["summary"] = figures
-    body["expectations"] = M.check(scenario.expectations, figures, mode)
+    body["expectations"] = M.check(scenario.expectations, figures, mode,
+                                   body.get("identifies", True))
     body["passed"] = complete and all(x["ok"] for x in body["expectations"])
     return body
 
@@ -149,7 +152,7 @@ def _safety_figures(safety: dict[str, int]) -> dict[str, int | None]:
 def _bus(folder: Path, state: RunState, emulator: dict[str, Any],
          controllers: list[dict[str, Any]], duration_s: float, bitrate: int) -> dict[str, Any]:
     t0 = state.t0_wall or 0.0
-    frames = buslog.count_frames(folder / "bus.log", t0, t0 + duration_s)
+    frames = buslog.count_frames(state.bus_log or folder / BUS_LOG, t0, t0 + duration_s)
     bad = emulator.get("dropped", 0) + sum(
         sum(v for k, v in c.get("received", {}).items() if k not in ("ok", "lost"))
         for c in controllers)

@@ -38,11 +38,14 @@ def new_folder(scenario: str, mode: str, root: Path = RUNS) -> Path:
 PACKAGES = ("python-can", "cantools", "eclipse-zenoh", "numpy", "scipy", "msgpack")
 
 
+HIDDEN = "(hidden)"
+
+
 def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
     """Make the folder say what ran: ``config.toml`` (the effective configuration, after
     ``--set`` and the scenario's [config]), ``scenario.toml`` (the file as played) and
     ``version.json`` (flexhil's version and git commit, the command line, Python, packages)."""
-    (folder / "config.toml").write_text(tomli_w.dumps(cfg))
+    (folder / "config.toml").write_text(tomli_w.dumps(_without_secrets(cfg)))
     if scenario.path is not None and scenario.path.is_file():
         shutil.copyfile(scenario.path, folder / "scenario.toml")
     jsondoc.write(folder / "version.json", {
@@ -50,6 +53,15 @@ def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
         "scenario_file": str(scenario.path) if scenario.path else None,
         "python": platform.python_version(), "platform": platform.platform(),
         "packages": {name: _version(name) for name in PACKAGES}})
+
+
+def _without_secrets(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The configuration as written into a run folder (a CI artifact): a link password is
+    replaced by HIDDEN (give the real one with --set to rerun from it)."""
+    security = cfg.get("link", {}).get("security", {})
+    if not security.get("password"):
+        return cfg
+    return {**cfg, "link": {**cfg["link"], "security": {**security, "password": HIDDEN}}}
 
 
 def flexhil_version() -> str:

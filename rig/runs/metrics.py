@@ -28,6 +28,11 @@ CHANGES = ("payload", "delay", "return_delay")
 WINDOW_EVENTS = (*CHANGES, "link_cut", "controller_restart")
 ESTIMATES = {"omega": "omega_truth", "k": "k_truth", "tau": "tau_truth", "mu": "mu_truth"}
 COMPANION = {"omega": "k", "tau": "mu"}  # locked together with the main estimate
+IDENTIFICATION = ("omega.", "tau.", "events.relock_")
+"""Figures (rig.scenario.METRICS, by prefix) of the controller's identification: skipped, with
+the reason, for a controller under test that reports none (rig.runs.metrics.identifies)."""
+NO_IDENTIFICATION = ("skipped: the controller under test reports no identification (no "
+                     "omega_locked / tau_locked in its telemetry)")
 
 
 def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, float, bool]]:
@@ -134,13 +139,23 @@ def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: l
         moves[-1]["motor_onset_s"] = None if onset is None else onset * TS_S
     estimates = lock_list(trace, locks)
     body = {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
-            "estimates": estimates,
+            "estimates": estimates, "identifies": identifies(trace),
             "events": _events(events, estimates, moves, [r["tick"] * TS_S for r in restarts]),
             "outages": outages(trace, events),
             "ripple_growth": ripple_growth(trace, events, moves)}
     if incomplete:
         body["incomplete_moves"] = incomplete
     return body
+
+
+def identifies(trace: dict[str, np.ndarray]) -> bool:
+    """Whether the controller under test reports its identification: any lock flag recorded
+    (flexhil's always does; an external controller, or a Python one without the flags, not)."""
+    for name in ("omega_locked", "tau_locked"):
+        column = trace.get(name)
+        if column is not None and np.isfinite(column).any():
+            return True
+    return False
 
 
 def _events(events: list[dict], estimates: dict[str, list], moves: list[dict],
@@ -196,7 +211,8 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
         out[f"{name}.lock_after_onset_s"] = None if lock is None or onset is None else (
             lock["at_s"] - onset)
         out[f"{name}.lock_error_pct"] = None if lock is None else abs(lock["error_pct"])
-    after = _tuned_moves(moves, est, events)
+    # with no identification reported, every move is made with the model the controller has
+    after = _tuned_moves(moves, est, events) if metrics.get("identifies", True) else moves
     out["moves.overshoot_pct_max"] = _max(m["overshoot_pct"] for m in after)
     out["moves.settling_excess_s_max"] = _max(m["settling_5pct_s"] - m["tau_truth_s"]
                                               for m in after)
@@ -250,16 +266,26 @@ def _max(values) -> float | None:
     return math.inf if any(v is None for v in vals) else float(max(vals))
 
 
-def check(expectations, figures: dict[str, float | None], mode: str) -> list[dict[str, Any]]:
+def check(expectations, figures: dict[str, float | None], mode: str,
+          identified: bool = True) -> list[dict[str, Any]]:
     """Each expectation of ``mode`` (sil or hil) with the run's value and whether it holds; one
-    whose metric this run did not compute fails, and says why."""
+    whose metric this run did not compute fails, and says why. Without ``identified`` (the
+    controller reports no identification) those on identification are skipped, saying so."""
     out = []
     for e in (e for e in expectations if e.applies(mode)):
         value = figures.get(e.metric)
         row = {"metric": e.metric, "op": e.op, "bound": e.bound, "value": value,
                "ok": e.holds(value)}
-        if value is None:
+        if not identified and e.metric.startswith(IDENTIFICATION):
+            row.update(value=None, ok=True, skipped=NO_IDENTIFICATION)
+        elif value is None:
             row["why"] = ("not computed: nothing in this run to compute it from (no complete "
                           "move, lock or event of that kind)")
         out.append(row)
     return out
+
+
+def verdict_mark(x: dict[str, Any]) -> str:
+    """An expectation's verdict as shown: ✔ held, ✘ failed, ``skipped`` (one the controller
+    under test cannot serve)."""
+    return "skipped" if x.get("skipped") else ("✔" if x["ok"] else "✘")

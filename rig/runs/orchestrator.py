@@ -1,6 +1,7 @@
 """The processes of a HIL run (``hil run``, DESIGN §5), each separate: the gateway (which records
-the rig bus to ``bus.log``), the emulator (with its Zenoh fault listener), the controller
-(console site, through the ``zenoh`` interface) and the scripted console.
+the rig bus to the run's bus log, ``bus.log`` by default), the emulator (with its Zenoh fault
+listener), the controller (console site, through the ``zenoh`` interface) and the scripted
+console.
 
 The orchestrator supervises them: it waits for each to come up (its liveliness token), watches
 every one it started (exit status and liveliness) and stops the run as soon as one dies or stops
@@ -23,7 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from protocol.bus import open_bus
 from protocol.errors import LinkError
+from protocol.frames import message
 from protocol.link import LinkKeys
 from protocol.sessions import client_session, wait_alive
 from rig.process import PARENT_ENV
@@ -34,6 +37,17 @@ BACKGROUND_NICE = 10  # the scripted console yields the CPU to the loop
 STOP_TIMEOUT_S = 15.0
 POLL_S = 0.05
 LOG_TAIL_LINES = 8
+HEARTBEAT_ID = message("HEARTBEAT_CONTROLLER").frame_id
+BUS_LOG = "bus.log"
+"""The run folder's bus log unless ``hil run --bus-log NAME`` names another (its suffix is its
+format: rig.records.buslog)."""
+
+
+def bus_log_path(folder: Path, name: str | None) -> Path:
+    """Where a run's bus log goes: a bare name (the default BUS_LOG) in the run folder, a path
+    with a folder where it says."""
+    name = name or BUS_LOG
+    return folder / name if Path(name).name == name else Path(name).resolve()
 
 
 @dataclass
@@ -59,6 +73,7 @@ class RunState:
     children: list[Child] = field(default_factory=list)
     controller_files: list[tuple[Path, Path]] = field(default_factory=list)
     restarts: list[dict[str, Any]] = field(default_factory=list)
+    bus_log: Path | None = None  # the gateway's record of the rig bus
     t0_wall: float | None = None
     cut_short: bool = False
     reason: str | None = None
@@ -66,6 +81,7 @@ class RunState:
     def as_json(self) -> dict[str, Any]:
         """The ``run.json`` of the run folder."""
         return {"t0_wall_s": self.t0_wall, "cut_short": self.cut_short, "reason": self.reason,
+                "bus_log": None if self.bus_log is None else str(self.bus_log),
                 "restarts": self.restarts,
                 "exit_codes": {f"{c.name}-{i}": c.popen.returncode
                                for i, c in enumerate(self.children)}}
@@ -76,16 +92,18 @@ class Orchestrator:
 
     def __init__(self, cfg: dict[str, Any], scenario: Scenario, folder: Path, config_path: str,
                  overrides: list[str], progress: Callable[[float], None] | None = None,
-                 tell: Callable[[str], None] | None = None) -> None:
+                 tell: Callable[[str], None] | None = None, bus_log: Path | None = None
+                 ) -> None:
         """``progress`` gets the scenario's progress [0, 1]; ``tell`` each line about a process
-        that failed (stderr by default)."""
+        that failed (stderr by default); ``bus_log`` where the gateway records the rig bus
+        (default ``folder/bus.log``)."""
         self.cfg, self.scenario, self.folder = cfg, scenario, folder
         self.base_args = ["--config", config_path]
         for item in [*scenario.override_items(), *overrides]:
             self.base_args += ["--set", item]
         self.progress = progress
         self.tell = tell or (lambda line: print(line, file=sys.stderr, flush=True))
-        self.state = RunState()
+        self.state = RunState(bus_log=bus_log or folder / BUS_LOG)
         self._stop = threading.Event()
         self.keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
         self._seen: dict[str, tuple[float, float]] = {}  # name -> (last token put, last delete)
@@ -105,8 +123,7 @@ class Orchestrator:
                 watch = session.liveliness().declare_subscriber(
                     self.keys.alive("*"), self._on_alive, history=True)
                 if self._await("gateway", session) and self._await("emulator", session):
-                    self._start_controller()
-                    if self._await("controller", session):
+                    if self._controller_up(session):
                         self._play(session)
         finally:
             self._stop_all()
@@ -136,7 +153,7 @@ class Orchestrator:
     def _start_rig(self) -> None:
         f = self.folder
         self._spawn("gateway", "--quiet", "--summary", str(f / "gateway.json"),
-                    "--bus-log", str(f / "bus.log"))
+                    "--bus-log", str(self.state.bus_log))
         self._spawn("emulator", "--quiet", "--zenoh", "--trace", str(f / "truth.csv"),
                     "--summary", str(f / "emulator.json"))
 
@@ -144,7 +161,31 @@ class Orchestrator:
         n = len(self.state.controller_files) + 1
         trace, summary = self.folder / f"controller-{n}.csv", self.folder / f"controller-{n}.json"
         self.state.controller_files.append((trace, summary))
-        self._spawn("controller", "--quiet", "--trace", str(trace), "--summary", str(summary))
+        self._spawn("controller", "--quiet", "--trace", str(trace), "--summary", str(summary),
+                    "--events", str(self.folder / f"controller-{n}-events.csv"))  # hil replay
+
+    def _controller_up(self, session: Any) -> bool:
+        """Start flexhil's controller (builtin or python kind) and wait for it, or wait for an
+        external one's first HEARTBEAT_CONTROLLER on the rig bus (False: the run failed)."""
+        if self.cfg["controller"]["kind"] != "external":
+            self._start_controller()
+            return self._await("controller", session)
+        wait_s = self.cfg["controller"]["external_wait_s"]
+        self.tell(f"hil run: waiting up to {wait_s:g} s for the external controller (its "
+                  f"HEARTBEAT_CONTROLLER, 0x{HEARTBEAT_ID:X}, on the rig bus)")
+        bus = open_bus(self.cfg["bus"])
+        try:
+            end = time.monotonic() + wait_s
+            while not (self._stop.is_set() or self._failed()):
+                frame = bus.recv(POLL_S)
+                if frame is not None and frame.arbitration_id == HEARTBEAT_ID:
+                    return True
+                if time.monotonic() > end:
+                    self.stop(f"no external controller: no HEARTBEAT_CONTROLLER on the rig bus "
+                              f"within {wait_s:g} s (controller.external_wait_s)")
+        finally:
+            bus.shutdown()
+        return False
 
     def _live(self) -> list[Child]:
         return [c for c in self.state.children if not c.retired]

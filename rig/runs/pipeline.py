@@ -14,7 +14,7 @@ from rig.records import jsondoc
 from rig.records import trace as tracefile
 from rig.runs import folder as run_folder
 from rig.runs.evaluate import evaluate_hil, evaluate_sil
-from rig.runs.orchestrator import Orchestrator
+from rig.runs.orchestrator import Orchestrator, bus_log_path
 from rig.runs.report import write_html, write_report
 from rig.runs.sil import simulate
 from rig.scenario import Scenario
@@ -57,14 +57,16 @@ def run_sil(scenario: Scenario, base_cfg: dict[str, Any], root: Path = run_folde
 def run_hil(scenario: Scenario, base_cfg: dict[str, Any], config_path: str,
             overrides: list[str], root: Path = run_folder.RUNS,
             progress: Callable[[float], None] | None = None,
-            on_orchestrator: Callable[[Orchestrator], None] | None = None
-            ) -> tuple[dict[str, Any], Path]:
+            on_orchestrator: Callable[[Orchestrator], None] | None = None,
+            bus_log: str | None = None) -> tuple[dict[str, Any], Path]:
     """Run ``scenario`` over the bus and link in real time; write and return its run folder
-    (what was recorded, also when the run was cut short)."""
+    (what was recorded, also when the run was cut short). ``bus_log``: the bus log's name (its
+    suffix is its format; a bare name goes in the run folder; default bus.log)."""
     cfg = scenario.config(base_cfg)
     folder = run_folder.new_folder(scenario.name, "hil", root)
     run_folder.describe(folder, cfg, scenario)
-    orchestrator = Orchestrator(cfg, scenario, folder, config_path, overrides, progress)
+    orchestrator = Orchestrator(cfg, scenario, folder, config_path, overrides, progress,
+                                bus_log=bus_log_path(folder, bus_log))
     if on_orchestrator:
         on_orchestrator(orchestrator)
     state = orchestrator.run()

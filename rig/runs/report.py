@@ -6,9 +6,13 @@ event (Figs. 9-10), each with the comparison run (e.g. adaptation off) beside it
 
 from __future__ import annotations
 
+import base64
 import html
+import re
+import shlex
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import matplotlib
 
@@ -16,9 +20,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rig.runs.metrics import CHANGES  # noqa: E402
+from rig.records import jsondoc  # noqa: E402
+from rig.runs.metrics import CHANGES, verdict_mark  # noqa: E402
 
 Trace = dict[str, np.ndarray]
+FOLDER_FILES = ("trace.csv", "trace-comparison.csv", "metrics.json", "run.json", "config.toml",
+                "scenario.toml", "version.json")
+"""The files of a run folder the report links first (rig.runs.pipeline, rig.runs.folder)."""
+SECRET = re.compile(r'^(\s*password\s*=)\s*(?!""\s*$)\S.*$', re.MULTILINE)
+"""A configuration line that holds a secret ([link.security] password) when it is not empty."""
 
 
 def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
@@ -133,16 +143,36 @@ def _save(fig, path: Path) -> Path:
 
 
 def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
-    """report.html: verdict, expectations, moves, locks, events, timing, embedded figures."""
+    """report.html, self-contained (kept alone, e.g. as a CI artifact, it still shows all): the
+    verdict, the tip figure, expectations, moves, locks, events, timing, the other figures, each
+    embedded as a ``data:`` URI; links to the files beside it; the configuration and version that
+    ran (``config.toml``, ``version.json`` of the folder)."""
     m = metrics
     verdict = "PASSED" if m.get("passed") else "FAILED"
     if m.get("cut_short"):
         verdict = "INCOMPLETE — RUN CUT SHORT, figures cover what was recorded"
+    figures = sorted(images, key=lambda p: p.stem != "tip")  # the tip response first
+    folder = path.parent
     parts = [f"<h1>{_e(m['scenario'])} ({_e(m.get('mode', ''))}): {verdict}</h1>",
              f"<p>{_e(m.get('description', ''))}</p>",
              f"<p><b>Cut short:</b> {_e(m['reason'])}</p>" if m.get("reason") else "",
-             _table("Expectations", ["metric", "op", "bound", "value", "ok"],
-                    [[x["metric"], x["op"], x["bound"], x["value"], "✔" if x["ok"] else "✘"]
+             *map(_figure, figures[:1]), *_tables(m), *map(_figure, figures[1:]),
+             _files(folder, path), _configuration(folder), _version(folder)]
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}"
+             "table{border-collapse:collapse;margin:8px 0}"
+             "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
+             "pre{background:#f4f4f4;padding:6px;overflow-x:auto}")
+    path.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(m['scenario'])}"
+                    f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>")
+    return path
+
+
+def _tables(m: dict[str, Any]) -> list[str]:
+    """The run's figures as HTML tables: expectations, moves, locks, events, outages, timing,
+    bus, safety envelope, comparison run."""
+    parts = [_table("Expectations", ["metric", "op", "bound", "value", "ok"],
+                    [[x["metric"], x["op"], x["bound"], x["value"],
+                      verdict_mark(x)]
                      for x in m.get("expectations", [])]),
              _table("Moves (true tip angle)", ["start [s]", "target [rad]", "motor onset [s]",
                                                "overshoot [%]", "settling 5 % [s]",
@@ -179,14 +209,59 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
         parts.append(_table(f"Comparison run: {_e(c['label'])}", ["figure", "this run",
                                                                    "comparison"],
                             [[k, m["summary"].get(k), v] for k, v in c["summary"].items()]))
-    parts += [f'<h2>{_e(p.stem)}</h2><img src="{_e(p.name)}" style="max-width:100%">'
-              for p in images]
-    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}"
-             "table{border-collapse:collapse;margin:8px 0}"
-             "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}")
-    path.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(m['scenario'])}"
-                    f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>")
-    return path
+    return parts
+
+
+def _figure(png: Path) -> str:
+    """A figure embedded in the page (``data:image/png;base64``), linked to its PNG beside it."""
+    data = base64.b64encode(png.read_bytes()).decode("ascii")
+    return (f'<h2>{_e(png.stem)}</h2><a href="{_href(png.name)}"><img alt="{_e(png.stem)}" '
+            f'src="data:image/png;base64,{data}" style="max-width:100%"></a>')
+
+
+def _files(folder: Path, report: Path) -> str:
+    """Links to the files of the run folder: the usual ones first, then the others (the bus
+    log, the processes' records and logs, the figures)."""
+    present = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
+                     if p.is_file() and p != report)
+    bus_log = Path(jsondoc.read(folder / "run.json").get("bus_log") or "bus.log").name
+    first = [name for name in (*FOLDER_FILES, bus_log) if name in present]
+    names = first + [name for name in present if name not in first]
+    if not names:
+        return ""
+    items = "".join(f'<li><a href="{_href(name)}">{_e(name)}</a></li>' for name in names)
+    return f"<h2>Files of this run</h2><ul>{items}</ul>"
+
+
+def _configuration(folder: Path) -> str:
+    """The effective configuration that ran (``config.toml``), folded."""
+    path = folder / "config.toml"
+    if not path.is_file():
+        return ""
+    return (f"<h2>Configuration</h2><details><summary>config.toml (after --set and the "
+            f"scenario's [config])</summary><pre>{_e(_masked(path.read_text()))}</pre>"
+            "</details>")
+
+
+def _masked(toml_text: str) -> str:
+    """The configuration without its secrets: a report is shared, a password is not."""
+    return SECRET.sub(r'\1 "(hidden)"', toml_text)
+
+
+def _version(folder: Path) -> str:
+    """What ran (``version.json``): flexhil's version and commit, Python, the command line."""
+    v = jsondoc.read(folder / "version.json")
+    if not v:
+        return ""
+    rows = [["flexhil", v.get("flexhil")], ["git commit", v.get("git_commit")],
+            ["python", v.get("python")], ["platform", v.get("platform")],
+            ["command", shlex.join(v.get("command") or [])],
+            *[[name, version] for name, version in (v.get("packages") or {}).items()]]
+    return _table("Version", ["what", "version"], rows)
+
+
+def _href(name: str) -> str:
+    return _e(quote(name))
 
 
 def _e(text: Any) -> str:

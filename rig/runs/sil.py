@@ -21,6 +21,7 @@ import numpy as np
 
 from controller.commander import SetPointLimiter
 from controller.core import ControllerCore
+from controller.under_test import build_core
 from emulator.drive import FAULT, Drive, SetPointQueue
 from emulator.faults import apply_plant_fault
 from emulator.plant import FlexibleLinkPlant, PlantParams
@@ -135,7 +136,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                                 "needs the bus: use hil run (hil sim models "
                                 + ", ".join(SIL_EVENTS) + ")")
     rig = _Rig(cfg)
-    core = ControllerCore.from_config(cfg, inline_fit=inline_fit)
+    core = build_core(cfg, inline_fit=inline_fit)
     limiter = SetPointLimiter.from_config(cfg, TS_S)
     link = cfg["link"]
     d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)

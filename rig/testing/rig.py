@@ -18,7 +18,7 @@ from protocol.link import FaultAck, FaultCommand, LinkKeys
 from protocol.operator import decode_telemetry, encode_ref
 from protocol.sessions import client_session, direct_callback, wait_alive
 from rig.console.faults import send_fault
-from rig.process import PARENT_ENV
+from rig.process import PARENT_ENV, stop_child
 from rig.testing.setup import HilConfig, RunResult
 
 SITE = ("gateway", "emulator", "controller")
@@ -93,14 +93,7 @@ class HilRig:
 
     def stop(self, name: str) -> int:
         """SIGTERM to ``name`` and its exit status (SIGKILL after STOP_TIMEOUT_S)."""
-        proc = self.procs[name]
-        if proc.poll() is None:
-            proc.terminate()
-        try:
-            return proc.wait(STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            return proc.wait()
+        return stop_child(self.procs[name], STOP_TIMEOUT_S)
 
     def stop_all(self) -> None:
         """Stop every process still running, the last started first, and close the session."""

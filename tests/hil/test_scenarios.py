@@ -3,20 +3,19 @@
 Run alone with ``pytest -m hil``. The bus backend comes from ``$HIL_BUS`` (e.g.
 ``socketcan:vcan0``); by default udp_multicast on a port of the test's own. Each scenario must meet
 its expectations (mode "hil"), and agree with the same scenario in SIL within stated tolerances.
+The runs go through flexhil's pytest fixtures (rig.testing.plugin): ``hil_rig.run`` is ``hil
+run`` on the test's own ports, ``hil_sil`` is ``hil sim``.
 """
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from protocol.bus import bus_from_env
-from rig import config, scenario
-from rig.runs.pipeline import run_sil
+from rig import scenario
+from rig.cli.main import main as hil_main
 from tests.conftest import REPO
 
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
@@ -30,37 +29,25 @@ AGREE_OMEGA_PCT, AGREE_TAU_PCT, AGREE_SETTLING_S = 0.3, 2.0, 0.5
 # peaks are 0.27 s apart and each ~17 % below the one before, so a 20-40 % difference in ring
 # amplitude (stick-slip, noise) moves its settling by one or two half periods
 AGREE_SETTLING_REL = 0.1
+REPLAYED = "paper-nominal"  # the scenario whose run is also replayed (hil replay)
 
 
-def bus_overrides(port: int) -> list[str]:
-    """``--set`` items of the bus: ``$HIL_BUS`` (protocol.bus.bus_from_env), else udp_multicast
-    on the test's own port."""
-    base = config.load(REPO / "hil.toml")["bus"]
-    bus = bus_from_env({**base, "port": port})
-    return [arg for key in ("interface", "channel", "port")
-            for arg in ("--set", f"bus.{key}={bus[key]}")]
-
-
-def run_hil(name: str, port: int, runs: Path) -> tuple[int, dict]:
-    cmd = [sys.executable, "-m", "rig.cli.main", "run", name, "--runs", str(runs),
-           *bus_overrides(port), "--set", f"link.endpoint=tcp/127.0.0.1:{port}"]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=580)
-    print(proc.stdout[-3000:], proc.stderr[-2000:])
-    folders = sorted(runs.glob(f"{name}-*"))
-    assert folders, f"no run folder for {name}"
-    return proc.returncode, json.loads((folders[-1] / "metrics.json").read_text())
+def bus_sets(hil_config) -> list[str]:
+    """``--set`` items of the bus: ``$HIL_BUS`` (protocol.bus.bus_from_env), else the
+    udp_multicast port the test's ``hil_config`` chose."""
+    bus = bus_from_env(hil_config.cfg["bus"])
+    return [f"bus.{key}={bus[key]}" for key in ("interface", "channel", "port")]
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_scenario_over_bus_and_link(name, port, tmp_path):
-    rc, hil = run_hil(name, port, tmp_path)
-    failed = [x for x in hil["expectations"] if not x["ok"]]
-    assert rc == 0 and hil["passed"], failed
+def test_scenario_over_bus_and_link(name, hil_rig, hil_sil, hil_config):
+    run = hil_rig.run(name, *bus_sets(hil_config))
+    hil = run.body
+    assert run.passed, run.failed()
     assert hil["bus"]["lost_frames"] == 0 or name in ("link-loss", "controller-restart")
-    scen = scenario.load(name)
-    if any(e.kind == "controller_restart" for e in scen.events):
+    if any(e.kind == "controller_restart" for e in scenario.load(name).events):
         return  # a process kill has no SIL counterpart
-    sil, _ = run_sil(scen, config.load(REPO / "hil.toml"), tmp_path / "sil", compare=False)
+    sil = hil_sil(name).body
     for est, tol in (("omega", AGREE_OMEGA_PCT), ("tau", AGREE_TAU_PCT)):
         if sil["estimates"][est] and hil["estimates"][est]:
             a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]
@@ -70,3 +57,12 @@ def test_scenario_over_bus_and_link(name, port, tmp_path):
     if s_sil is not None and s_hil is not None:
         assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), \
             (s_sil, s_hil)
+    if name == REPLAYED:
+        check_replay(run.folder)
+
+
+def check_replay(folder: Path) -> None:
+    """``hil replay`` of the run just recorded (in this process: its imports are done): the same
+    build repeats every set point of its bus log; a tuning change does not (exit 1)."""
+    assert hil_main(["replay", str(folder)]) == 0
+    assert hil_main(["replay", str(folder), "--set", "tuning.crossover_ratio=1.3"]) == 1

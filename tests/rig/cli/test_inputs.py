@@ -3,6 +3,7 @@ starts nothing (the rows of the trustworthy-runs issue, as a user typed them).""
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 
@@ -37,6 +38,17 @@ def test_a_payload_that_is_no_finite_number_is_refused_before_anything_starts(va
 def test_an_unsupported_bus_log_is_one_line(name, hint, tmp_path):
     line = one_line_error(hil("gateway", "--duration", "1", "--bus-log", str(tmp_path / name)))
     assert hint in line, line
+
+
+@pytest.mark.parametrize("name, hint", [
+    ("bus.xyz", "error: --bus-log bus.xyz: unknown format; use one of .log, .asc, .blf"),
+    pytest.param("bus.mf4", "error: --bus-log bus.mf4: .mf4 needs python-can's optional asammdf",
+                 marks=pytest.mark.skipif(importlib.util.find_spec("asammdf") is not None,
+                                          reason="asammdf installed: .mf4 is accepted"))])
+def test_hil_run_refuses_a_bus_log_format_before_anything_starts(name, hint, tmp_path):
+    line = one_line_error(hil("run", "paper-nominal", "--runs", str(tmp_path), "--bus-log", name))
+    assert line.startswith(hint), line
+    assert not list(tmp_path.iterdir()), "no run folder: nothing was run"
 
 
 def test_a_misspelt_table_in_a_scenario_is_refused_with_a_hint(tmp_path):

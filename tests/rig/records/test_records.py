@@ -81,3 +81,33 @@ def test_an_mf4_log_says_which_extra_it_needs(tmp_path, monkeypatch):
     monkeypatch.setattr(buslog.importlib.util, "find_spec", lambda name: None)
     with pytest.raises(InputError, match="needs python-can's optional asammdf extra"):
         buslog.BusLog(tmp_path / "x.mf4", "vcan0")
+
+
+MF4 = pytest.param(".mf4", 1e-6, marks=pytest.mark.skipif(
+    buslog.importlib.util.find_spec("asammdf") is None, reason="asammdf (optional) not installed"))
+
+
+@pytest.mark.parametrize("suffix, stamp_tol_s", [(".log", 1e-6), (".blf", 1e-6), (".trc", 1e-6),
+                                                 (".asc", 1e-3), MF4])
+def test_each_bus_log_format_reads_back_frames_directions_and_wall_times(tmp_path, suffix,
+                                                                          stamp_tol_s):
+    """``hil run --bus-log NAME``'s formats: what the gateway writes (rx heard, tx sent) reads
+    back with the same ids, bytes, direction and wall-clock stamps (.asc keeps its start to the
+    millisecond), so the evaluation counts the scenario's frames in any of them."""
+    path = tmp_path / f"bus{suffix}"
+    log = buslog.BusLog(path, "vcan0")
+    t0 = 1.7e9 + 0.1234567
+    sent = [can.Message(timestamp=t0 + k * 0.002, arbitration_id=0x80 + k % 3,
+                        data=bytes([k, 0xA5, k * 7 % 256, 0, 1, 2, 3, 0xFF]), is_extended_id=False)
+            for k in range(20)]
+    for k, frame in enumerate(sent):
+        log.on_message_received(frame) if k % 2 else log.sent(frame, frame.timestamp)
+    log.stop()
+    back = list(buslog.frames(path))
+    assert [(f.arbitration_id, bytes(f.data)) for f in back] == \
+        [(f.arbitration_id, bytes(f.data)) for f in sent]
+    assert [f.is_rx for f in back] == [bool(k % 2) for k in range(20)]
+    assert max(abs(b.timestamp - s.timestamp) for b, s in zip(back, sent, strict=True)) \
+        <= stamp_tol_s
+    window = (t0 + 0.0045, t0 + 0.0205)  # frames 3..10, clear of the stamps' tolerance
+    assert buslog.count_frames(path, *window) == 8

@@ -9,6 +9,7 @@ import sys
 
 from rig import config, scenario
 from rig.runs.folder import describe, flexhil_version
+from rig.runs.orchestrator import bus_log_path
 from tests.conftest import REPO
 
 
@@ -33,3 +34,21 @@ def test_hil_version_prints_the_version():
     out = subprocess.run([sys.executable, "-m", "rig.cli.main", "--version"], cwd=REPO,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.strip() == f"hil (flexhil) {flexhil_version()}"
+
+
+def test_a_bare_bus_log_name_goes_in_the_run_folder_a_path_where_it_says(tmp_path):
+    folder = tmp_path / "runs" / "x"
+    assert bus_log_path(folder, None) == folder / "bus.log"
+    assert bus_log_path(folder, "bus.blf") == folder / "bus.blf"
+    assert bus_log_path(folder, str(tmp_path / "logs" / "a.asc")) == tmp_path / "logs" / "a.asc"
+
+
+def test_a_link_password_is_not_written_into_the_run_folder(tmp_path):
+    from rig.runs.folder import HIDDEN
+
+    cfg = config.load(REPO / "hil.toml", ["link.security.password=s3cret"])
+    scen = scenario.load("paper-nominal")
+    describe(tmp_path, cfg, scen)
+    text = (tmp_path / "config.toml").read_text()
+    assert "s3cret" not in text and HIDDEN in text
+    assert cfg["link"]["security"]["password"] == "s3cret", "the run's own config is untouched"

@@ -1,0 +1,47 @@
+"""flexhil's pytest plugin (rig.testing.plugin), as a user's rig folder uses it: the fixtures
+from the installed entry point in a folder made by ``hil init``, and ``hil_rig`` driving live
+processes over the link."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+from rig.cli.main import main as hil_main
+from tests.conftest import realtime
+
+
+def test_the_example_of_a_new_rig_folder_runs_on_the_installed_plugin(tmp_path):
+    assert hil_main(["init", str(tmp_path / "myrig")]) == 0
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "-k", "sil", "--junitxml", str(tmp_path / "out.xml")],
+                          cwd=tmp_path / "myrig", capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    assert "1 passed" in proc.stdout
+    assert "test_paper_nominal_in_sil" in (tmp_path / "out.xml").read_text()
+
+
+def test_hil_config_gives_each_test_its_own_ports(hil_config, request):
+    other = type(hil_config).for_folder(hil_config.folder)
+    mine = hil_config.cfg
+    assert mine["bus"]["port"] != other.cfg["bus"]["port"]
+    assert mine["link"]["endpoint"] != other.cfg["link"]["endpoint"]
+    assert hil_config.path.name == "hil.toml"
+
+
+@realtime("the tip must get to its reference within a bounded time")
+def test_hil_rig_drives_live_processes_over_the_link(hil_rig):
+    hil_rig.start()
+    hil_rig.reference(0.2)
+    end = time.monotonic() + 20.0
+    tel = hil_rig.telemetry()
+    while time.monotonic() < end and not (
+            tel["reference_rad"] == 0.2 and abs(tel["tip_estimate_rad"] - 0.2) < 0.02):
+        time.sleep(0.2)
+        tel = hil_rig.telemetry()
+    assert tel["reference_rad"] == 0.2
+    assert abs(tel["tip_estimate_rad"] - 0.2) < 0.02, tel
+    ack = hil_rig.fault("payload", 0.08)
+    assert not ack.error and ack.by == "emulator", ack
+    assert hil_rig.stop("controller") == 0
