@@ -1,26 +1,22 @@
-"""The controller under test (``controller.kind``, DESIGN §6): flexhil's own (``builtin``) or a
-user's Python object (``python``: ``controller.factory = "package.module:callable"``), behind the
-interface the SIL loop and the bus controller process call each 2 ms tick.
+"""A user's Python controller (``controller.kind = "python"``, DESIGN §6) behind the interface
+of flexhil's ControllerCore, which the SIL loop and the bus controller process call each 2 ms
+tick (rig.under_test loads it).
 
 A user's controller needs only ``step(r_rad, theta_m_rad, gauge_nm) -> theta_m_ref_rad``; an
 optional ``telemetry() -> dict`` may give any of ControllerCore.TRACE_FIELDS (``omega_hat``,
 ``tau_hat``, ``omega_locked``, ``tau_locked``, ...). A lock is a rise of ``omega_locked`` or
-``tau_locked``; a controller that reports no lock flags identifies nothing, and expectations on
-identification are then skipped (rig.runs.metrics).
+``tau_locked``, valued with the estimates of the next step (where a retune shows, as in flexhil's
+own record: rig.runs.merge.events_from_trace); a controller that reports no lock flags
+identifies nothing, and expectations on identification are then skipped (rig.runs.metrics).
 """
 
 from __future__ import annotations
 
-import importlib
 import math
-import sys
-from pathlib import Path
 from typing import Any
 
 from controller.core import ControllerCore
-from protocol.errors import ConfigError
 
-KINDS = ("builtin", "external", "python")
 LOCKS = (("omega", "omega_hat", "k_hat"), ("tau", "tau_hat", "mu_hat"))
 
 
@@ -60,6 +56,7 @@ class PythonCore:
         self._u = math.nan
         self._tel: dict[str, Any] = {}
         self._telemetry = getattr(user, "telemetry", None)
+        self._rising: list[dict[str, Any]] = []  # locks of the last step, valued at the next
 
     @property
     def tick(self) -> int:
@@ -92,12 +89,16 @@ class PythonCore:
         if self._telemetry is None:
             return
         tel = dict(self._telemetry())
-        for kind, value, extra in LOCKS:
+        for event in self._rising:  # the values of a lock are those of the step after its rise
+            event.update(_lock_values(event["kind"], tel))
+        self._rising = []
+        for kind, _, _ in LOCKS:
             flag = f"{kind}_locked"
             if tel.get(flag) and not self._tel.get(flag):
-                self.lock_events.append({"kind": kind, "tick": self.tick,
-                                         "value": float(tel.get(value, math.nan)),
-                                         extra.split("_")[0]: float(tel.get(extra, math.nan))})
+                # the tick of the step just made (ticks count from 0, as the core's do)
+                event = {"kind": kind, "tick": self.tick - 1, **_lock_values(kind, tel)}
+                self.lock_events.append(event)
+                self._rising.append(event)
         self._tel = tel
 
     def trace_row(self) -> tuple[float, ...]:
@@ -109,40 +110,8 @@ class PythonCore:
                 "tick": self.tick, "u_rad": self._u}
 
 
-def load_factory(spec: str, search: Path | None = None) -> Any:
-    """The callable named by ``package.module:callable``, imported with ``search`` (default the
-    working folder) first on the module path; ConfigError naming ``controller.factory``."""
-    module_name, _, attr = spec.strip().partition(":")
-    folder = str((search or Path.cwd()).resolve())
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
-    try:
-        target: Any = importlib.import_module(module_name)
-        for name in attr.split("."):
-            target = getattr(target, name)
-    except (ImportError, AttributeError) as err:
-        raise ConfigError("hil.toml", "controller.factory", spec,
-                          f"cannot be loaded ({type(err).__name__}: {err})") from None
-    if not callable(target):
-        raise ConfigError("hil.toml", "controller.factory", spec, "is not callable")
-    return target
-
-
-def build_core(cfg: dict[str, Any], ts_s: float | None = None,
-               inline_fit: bool = True) -> ControllerCore | PythonCore:
-    """The controller under test of a validated configuration (not for ``external``: that one
-    is not flexhil's to run)."""
-    kind = cfg["controller"]["kind"]
-    if kind == "builtin":
-        return ControllerCore.from_config(cfg, ts_s, inline_fit)
-    if kind == "python":
-        spec = cfg["controller"]["factory"]
-        factory = load_factory(spec)
-        try:
-            return PythonCore(factory(cfg))
-        except Exception as err:  # noqa: BLE001 - the user's code: tell what it raised
-            raise ConfigError("hil.toml", "controller.factory", spec,
-                              f"failed to build the controller ({type(err).__name__}: {err})"
-                              ) from None
-    raise ConfigError("hil.toml", "controller.kind", kind,
-                      "an external controller runs on its own: use hil run (it waits for it)")
+def _lock_values(kind: str, tel: dict[str, Any]) -> dict[str, float]:
+    """A lock's value and companion (omega: k, tau: mu) from a telemetry dict (nan: absent)."""
+    _, value, extra = next(lock for lock in LOCKS if lock[0] == kind)
+    return {"value": float(tel.get(value, math.nan)),
+            extra.split("_")[0]: float(tel.get(extra, math.nan))}

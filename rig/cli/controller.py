@@ -18,7 +18,6 @@ import can
 
 from controller.core import ControllerCore
 from controller.node import ControllerNode, StepRow
-from controller.under_test import build_core
 from protocol.bus import open_bus
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
@@ -27,6 +26,7 @@ from protocol.sessions import client_session
 from rig import config
 from rig.process import stop_on_signals, tune_for_realtime
 from rig.records.tickcsv import TickCsvWriter
+from rig.under_test import build_core
 from rig.zenoh_bus import open_link_bus
 
 EVENT_COLUMNS = ("core_tick", "event")  # the --events CSV (controller.node's record_event)

@@ -4,12 +4,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from typing import Any
 
-from controller.under_test import load_factory
 from protocol.errors import ConfigError
 from rig import config, scenario
+from rig.under_test import load_factory
 
 
 def load(args: argparse.Namespace, mode: str
@@ -22,14 +23,26 @@ def load(args: argparse.Namespace, mode: str
     scen = scenario.load(args.scenario)
     if not args.no_expectations:
         scen.require_expectations(mode)
-    controller = scen.config(cfg)["controller"]
-    if controller["kind"] == "python":  # one that does not import is told before any run
+    # --set wins over the scenario's [config] (in hil run too: its processes get it last)
+    cli = dict(config.parse_override(item) for item in args.overrides)
+    scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
+    _check_controller(scen, scen.config(cfg)["controller"], mode)
+    return cfg, scen, f"config {config.origin(path)}; scenario {config.origin(scen.path)}"
+
+
+def _check_controller(scen: scenario.Scenario, controller: dict[str, Any], mode: str) -> None:
+    """The controller under test can run this scenario in this mode (told before any run)."""
+    kind = controller["kind"]
+    if kind == "python":
         load_factory(controller["factory"])
-    if controller["kind"] == "external" and mode == "sil":
-        raise ConfigError("hil.toml", "controller.kind", "external",
+    if kind == "external" and mode == "sil":
+        raise ConfigError("hil.toml", "controller.kind", kind,
                           "an external controller needs the bus: use hil run (hil sim runs "
                           "builtin or python controllers)")
-    return cfg, scen, f"config {config.origin(path)}; scenario {config.origin(scen.path)}"
+    if kind == "external" and any(e.kind == "controller_restart" for e in scen.events):
+        raise ConfigError("hil.toml", "controller.kind", kind,
+                          f"scenario {scen.name} restarts the controller (controller_restart), "
+                          "which hil run can do only to a controller it starts")
 
 
 def tell(line: str) -> None:

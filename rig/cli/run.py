@@ -10,7 +10,7 @@ from typing import Any
 from protocol.security import LinkSecurity
 from rig import config
 from rig.cli import inputs, summary
-from rig.records.buslog import check_format
+from rig.records.buslog import BUS_LOG, check_format
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -22,7 +22,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--no-expectations", action="store_true",
                    help="run a scenario without expectations (it passes when it completes)")
     add_ci_options(p)
-    p.add_argument("--bus-log", default="bus.log", metavar="NAME",
+    p.add_argument("--bus-log", default=BUS_LOG, metavar="NAME",
                    help="the rig bus log; its suffix chooses the format: .log (candump, "
                         "default bus.log), .blf, .asc, .trc, .mf4 (needs asammdf); a bare name "
                         "goes in the run folder")

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
 
-from rig import config
 from rig.cli import inputs, summary
 from rig.cli.run import add_ci_options
 from rig.process import Interrupts
@@ -29,9 +27,6 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     summary.check_junit(args.junit)
     cfg, scen, origins = inputs.load(args, "sil")
-    # --set wins over the scenario's [config] (as in hil run, where it comes last)
-    cli = dict(config.parse_override(item) for item in args.overrides)
-    scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
 
     def progress(stage: str, fraction: float) -> None:
         print(f"\r{scen.name} {stage}: {fraction * 100:5.1f} %", end="", file=sys.stderr,

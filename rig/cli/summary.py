@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -85,6 +86,9 @@ def check_junit(path: str | None) -> None:
     target = Path(path)
     if target.is_dir() or not target.resolve().parent.is_dir():
         raise InputError(f"--junit {path}: not a file in an existing folder")
+    if not os.access(target.resolve().parent, os.W_OK) or (
+            target.exists() and not os.access(target, os.W_OK)):
+        raise InputError(f"--junit {path}: not writable")
 
 
 @contextlib.contextmanager

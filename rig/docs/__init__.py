@@ -5,6 +5,8 @@ cannot drift: ``docs/scenarios.md`` whole (rig.docs.scenarios), and the blocks b
 
 ``python -m rig.docs`` rewrites them; ``python -m rig.docs --check`` writes nothing and exits 1
 when a file differs from what it would write (tests/rig/test_docs.py checks the same).
+
+May import everything of flexhil (it documents it); nothing imports it.
 """
 
 from __future__ import annotations

@@ -68,7 +68,8 @@ def telemetry() -> str:
     for name in ControllerCore.TRACE_FIELDS:
         lock = locks.get(name)
         role = (f"its rise is a lock of {lock[0]}, with the values of "
-                f"{' and '.join(f'`{v}`' for v in lock[1])}" if lock else "recorded in the trace")
+                f"{' and '.join(f'`{v}`' for v in lock[1])} at the next step"
+                if lock else "recorded in the trace")
         rows.append((f"`{name}`", role))
     return ("Telemetry keys a Python controller may report (the fields flexhil's controller "
             "records each step; other keys are only published, on "

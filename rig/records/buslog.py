@@ -20,8 +20,11 @@ from can.io.canutils import CanutilsLogReader
 
 from protocol.errors import InputError
 
+BUS_LOG = "bus.log"
+"""A run folder's bus log unless ``hil run --bus-log NAME`` names another (its suffix is its
+format)."""
 SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
-MF4_HINT = ".mf4 needs python-can's optional asammdf extra: pip install 'python-can[mf4]'"
+MF4_HINT = ".mf4 needs the optional asammdf package: pip install 'flexhil[mf4]'"
 
 
 def check_format(path: str | Path, what: str = "bus log") -> None:

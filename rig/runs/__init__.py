@@ -3,6 +3,7 @@
 ``metrics.json`` with the metrics the expectations bound, the plots and ``report.html``, the run
 folder, and the pipelines that tie them together.
 
-May import controller, emulator, protocol, rig.link (the delay line the SIL shares with the
-gateway), rig.records and rig.scenario; not the CLI.
+May import controller, emulator, protocol, rig.config, rig.defaults and rig.scenario (what a
+run is made of), rig.under_test (the controller under test), rig.link (the delay line the SIL
+shares with the gateway) and rig.records; not the CLI.
 """

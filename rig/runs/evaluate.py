@@ -14,9 +14,10 @@ from emulator.drive import ENABLED, FAULT
 from protocol.frames import bits_on_wire
 from protocol.timing import TS_S
 from rig.records import buslog, jsondoc
+from rig.records.buslog import BUS_LOG
 from rig.runs import merge
 from rig.runs import metrics as M
-from rig.runs.orchestrator import BUS_LOG, RunState
+from rig.runs.orchestrator import RunState
 from rig.runs.sil import SimResult
 from rig.scenario import Scenario
 
@@ -132,9 +133,11 @@ def _set_point_figures(trace: dict[str, np.ndarray]) -> dict[str, float | None]:
 
 
 def _envelope_counts(emulator: dict[str, Any], controllers: list[dict[str, Any]]
-                     ) -> dict[str, int]:
-    """The envelope's counts (DESIGN §3): set points the controllers clamped, the drive dropped."""
-    return {"saturated": sum(c.get("saturated", 0) for c in controllers),
+                     ) -> dict[str, int | None]:
+    """The envelope's counts (DESIGN §3): set points the controllers clamped (None: no flexhil
+    controller ran to count them, e.g. an external one), the drive dropped."""
+    saturated = [c["saturated"] for c in controllers if "saturated" in c]
+    return {"saturated": sum(saturated) if saturated else None,
             "implausible": emulator.get("received", {}).get("implausible", 0)}
 
 

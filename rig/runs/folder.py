@@ -49,7 +49,8 @@ def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
     if scenario.path is not None and scenario.path.is_file():
         shutil.copyfile(scenario.path, folder / "scenario.toml")
     jsondoc.write(folder / "version.json", {
-        "flexhil": flexhil_version(), "git_commit": git_commit(), "command": sys.argv,
+        "flexhil": flexhil_version(), "git_commit": git_commit(),
+        "command": [_hide_secret(arg) for arg in sys.argv],
         "scenario_file": str(scenario.path) if scenario.path else None,
         "python": platform.python_version(), "platform": platform.platform(),
         "packages": {name: _version(name) for name in PACKAGES}})
@@ -62,6 +63,12 @@ def _without_secrets(cfg: dict[str, Any]) -> dict[str, Any]:
     if not security.get("password"):
         return cfg
     return {**cfg, "link": {**cfg["link"], "security": {**security, "password": HIDDEN}}}
+
+
+def _hide_secret(arg: str) -> str:
+    """A command-line argument as recorded: ``link.security.password=...`` hidden."""
+    key, equals, _ = arg.partition("=")
+    return f"{key}={HIDDEN}" if equals and key.strip() == "link.security.password" else arg
 
 
 def flexhil_version() -> str:

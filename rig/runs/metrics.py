@@ -139,7 +139,8 @@ def compute(trace: dict[str, np.ndarray], locks: list[dict[str, Any]], events: l
         moves[-1]["motor_onset_s"] = None if onset is None else onset * TS_S
     estimates = lock_list(trace, locks)
     body = {"scenario": scenario.name, "duration_s": scenario.duration_s, "moves": moves,
-            "estimates": estimates, "identifies": identifies(trace),
+            "estimates": estimates,
+            "identifies": cfg["controller"]["kind"] == "builtin" or identifies(trace),
             "events": _events(events, estimates, moves, [r["tick"] * TS_S for r in restarts]),
             "outages": outages(trace, events),
             "ripple_growth": ripple_growth(trace, events, moves)}

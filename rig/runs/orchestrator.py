@@ -30,6 +30,7 @@ from protocol.frames import message
 from protocol.link import LinkKeys
 from protocol.sessions import client_session, wait_alive
 from rig.process import PARENT_ENV
+from rig.records.buslog import BUS_LOG
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
@@ -38,9 +39,6 @@ STOP_TIMEOUT_S = 15.0
 POLL_S = 0.05
 LOG_TAIL_LINES = 8
 HEARTBEAT_ID = message("HEARTBEAT_CONTROLLER").frame_id
-BUS_LOG = "bus.log"
-"""The run folder's bus log unless ``hil run --bus-log NAME`` names another (its suffix is its
-format: rig.records.buslog)."""
 
 
 def bus_log_path(folder: Path, name: str | None) -> Path:
@@ -280,7 +278,9 @@ class Orchestrator:
     def _restart_controller(self, down_s: float, at_s: float, session: Any) -> None:
         """Kill the controller, wait ``down_s`` (and for its token to go), start a new one and
         wait for it to come up, watching every process meanwhile."""
-        child = next(c for c in reversed(self._live()) if c.name == "controller")
+        child = next((c for c in reversed(self._live()) if c.name == "controller"), None)
+        if child is None:  # an external controller: not this run's to restart (refused before)
+            return
         child.retired = True
         child.popen.send_signal(signal.SIGKILL)
         child.popen.wait(STOP_TIMEOUT_S)

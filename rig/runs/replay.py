@@ -160,7 +160,7 @@ def _bus_log(folder: Path) -> Path:
     """The run's bus log: the one run.json names, in the folder (which may have moved since) or
     where it was written; else ``bus.log``."""
     named = jsondoc.read(folder / "run.json").get("bus_log")
-    inside = folder / (Path(named).name if named else "bus.log")
+    inside = folder / (Path(named).name if named else buslog.BUS_LOG)
     if inside.is_file() or not named:
         return _need(inside)
     return _need(Path(named))
@@ -346,7 +346,9 @@ class SegmentReplay:
             u = self._send(k, self.core.step(r, theta, gauge))
             last = (k, theta, gauge)
             out.steps += 1
-            if index[i] < 0:
+            if index[i] < 0 and u == u and math.isnan(s["theta_m_ref_sent_rad"][i]):
+                out.add(seg.name, k, k, u, math.nan, False)  # the recording sent nothing here
+            elif index[i] < 0:
                 out.not_on_bus += u == u
             else:
                 out.add(seg.name, k, k + int(trip[i]), u, float(bus.value[index[i]]), False)

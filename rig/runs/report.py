@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rig.records import jsondoc  # noqa: E402
+from rig.records.buslog import BUS_LOG  # noqa: E402
 from rig.runs.metrics import CHANGES, verdict_mark  # noqa: E402
 
 Trace = dict[str, np.ndarray]
@@ -224,7 +225,7 @@ def _files(folder: Path, report: Path) -> str:
     log, the processes' records and logs, the figures)."""
     present = sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")
                      if p.is_file() and p != report)
-    bus_log = Path(jsondoc.read(folder / "run.json").get("bus_log") or "bus.log").name
+    bus_log = Path(jsondoc.read(folder / "run.json").get("bus_log") or BUS_LOG).name
     first = [name for name in (*FOLDER_FILES, bus_log) if name in present]
     names = first + [name for name in present if name not in first]
     if not names:

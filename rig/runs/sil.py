@@ -21,7 +21,6 @@ import numpy as np
 
 from controller.commander import SetPointLimiter
 from controller.core import ControllerCore
-from controller.under_test import build_core
 from emulator.drive import FAULT, Drive, SetPointQueue
 from emulator.faults import apply_plant_fault
 from emulator.plant import FlexibleLinkPlant, PlantParams
@@ -31,6 +30,7 @@ from protocol.faults import EVENTS
 from protocol.timing import TS_S
 from rig.link.delayline import DelayLine
 from rig.scenario import Event, Scenario
+from rig.under_test import build_core
 
 RECORDED = (
     "t_s", "reference_rad", "theta_m_ref_sent_rad", "theta_m_rad", "encoder_rad",

@@ -5,6 +5,7 @@ stopped at the end whatever happened; or a whole ``hil run`` of a scenario (:met
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -147,6 +148,7 @@ class HilRig:
             raise RigError("hil_rig.run() starts its own processes: stop_all() first")
         setup = self.setup.with_sets(*sets)
         scen = setup.scenario(str(scenario), sets)
-        body, folder = run_hil(scen, setup.cfg, str(setup.path), setup.overrides,
-                               runs or self.workdir / "runs")
+        with contextlib.chdir(setup.folder):  # its processes run in the rig folder, as start()'s
+            body, folder = run_hil(scen, setup.cfg, str(setup.path), setup.overrides,
+                                   (runs or self.workdir / "runs").resolve())
         return RunResult(body, folder)

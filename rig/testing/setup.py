@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rig import config, scenario
+from rig import config, defaults, scenario
 
 LOOPBACK = "127.0.0.1"
 
@@ -34,7 +34,7 @@ class HilConfig:
     def for_folder(cls, folder: Path) -> HilConfig:
         """The folder's hil.toml (else the bundled one) on a free bus port and link endpoint."""
         own = folder / "hil.toml"
-        path = own if own.is_file() else config.locate(None)
+        path = own if own.is_file() else defaults.CONFIG
         ports = [f"bus.port={free_port(socket.SOCK_DGRAM)}",
                  f"link.endpoint=tcp/{LOOPBACK}:{free_port()}"]
         return cls(path.resolve(), folder, ports)

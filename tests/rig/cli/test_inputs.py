@@ -42,7 +42,7 @@ def test_an_unsupported_bus_log_is_one_line(name, hint, tmp_path):
 
 @pytest.mark.parametrize("name, hint", [
     ("bus.xyz", "error: --bus-log bus.xyz: unknown format; use one of .log, .asc, .blf"),
-    pytest.param("bus.mf4", "error: --bus-log bus.mf4: .mf4 needs python-can's optional asammdf",
+    pytest.param("bus.mf4", "error: --bus-log bus.mf4: .mf4 needs the optional asammdf package",
                  marks=pytest.mark.skipif(importlib.util.find_spec("asammdf") is not None,
                                           reason="asammdf installed: .mf4 is accepted"))])
 def test_hil_run_refuses_a_bus_log_format_before_anything_starts(name, hint, tmp_path):

@@ -79,7 +79,8 @@ def test_a_bus_log_of_an_unknown_format_is_refused_in_one_line(tmp_path):
 
 def test_an_mf4_log_says_which_extra_it_needs(tmp_path, monkeypatch):
     monkeypatch.setattr(buslog.importlib.util, "find_spec", lambda name: None)
-    with pytest.raises(InputError, match="needs python-can's optional asammdf extra"):
+    with pytest.raises(InputError,
+                       match=r"needs the optional asammdf package: pip install 'flexhil\[mf4\]'"):
         buslog.BusLog(tmp_path / "x.mf4", "vcan0")
 
 

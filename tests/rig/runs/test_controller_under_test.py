@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from controller.under_test import PythonCore
+from rig.process import stop_child
 from rig.runs.metrics import NO_IDENTIFICATION
 from tests.conftest import REPO, realtime
 
@@ -21,7 +22,8 @@ PYTHON = ("controller.kind=python", "controller.factory=tests.controllers.fixed_
 
 
 class Locking:
-    """A user controller that reports an omega lock at its third step."""
+    """A user controller that reports an omega lock at its third step, and the locked value
+    from its fourth."""
 
     def __init__(self) -> None:
         self.n = 0
@@ -31,14 +33,16 @@ class Locking:
         return r_rad
 
     def telemetry(self) -> dict:
-        return {"omega_locked": self.n >= 3, "omega_hat": 11.5, "k_hat": 1.6}
+        """The retuned model shows one step after its lock, as in flexhil's controller."""
+        return {"omega_locked": self.n >= 3, "omega_hat": 11.5 if self.n > 3 else 11.0,
+                "k_hat": 1.6}
 
 
 def test_a_python_controller_s_lock_flags_become_lock_events():
     core = PythonCore(Locking())
     for _ in range(5):
         assert core.step(0.25, 0.0, 0.0) == 0.25
-    assert core.lock_events == [{"kind": "omega", "tick": 3, "value": 11.5, "k": 1.6}]
+    assert core.lock_events == [{"kind": "omega", "tick": 2, "value": 11.5, "k": 1.6}]
     assert core.fill(0.5, 0.0, 0.0) == 0.25, "a filled tick's output is not sent: held"
     assert core.coast(2) == 0.25 and core.tick == 8
     row = dict(zip(core.TRACE_FIELDS, core.trace_row(), strict=True))
@@ -89,8 +93,8 @@ def test_an_external_controller_process_over_the_bus(hil_config, tmp_path):
     try:
         out, err = run.communicate(timeout=240)
     finally:
-        external.terminate()
-        external.wait(20)
+        for proc in (run, external):  # hil run stops its own processes on SIGTERM
+            stop_child(proc, 20.0)
     assert run.returncode == 0, err[-3000:]
     assert "waiting up to" in err
     folder = next(tmp_path.glob("one-move-*"))
@@ -99,3 +103,14 @@ def test_an_external_controller_process_over_the_bus(hil_config, tmp_path):
     from rig.testing.setup import RunResult
 
     _judged_as_non_identifying(RunResult(jsondoc.read(folder / "metrics.json"), folder))
+
+
+def test_flexhil_s_core_as_a_python_controller_scores_as_the_builtin_one(hil_sil):
+    """The python path adds nothing and loses nothing: the builtin core behind step/telemetry
+    gives the builtin run's figures, identification included (locks from its flags)."""
+    wrapped = hil_sil(ONE_MOVE, "controller.kind=python",
+                      "controller.factory=tests.controllers.wrapped_core:make").body
+    builtin = hil_sil(ONE_MOVE).body
+    assert wrapped["identifies"] and wrapped["summary"]["omega.lock_error_pct"] is not None
+    figures = {k: v for k, v in builtin["summary"].items() if k != "sim.realtime_factor"}
+    assert {k: wrapped["summary"][k] for k in figures} == figures

@@ -52,3 +52,13 @@ def test_a_link_password_is_not_written_into_the_run_folder(tmp_path):
     text = (tmp_path / "config.toml").read_text()
     assert "s3cret" not in text and HIDDEN in text
     assert cfg["link"]["security"]["password"] == "s3cret", "the run's own config is untouched"
+
+
+def test_a_link_password_on_the_command_line_is_not_recorded(tmp_path, monkeypatch):
+    from rig.runs.folder import HIDDEN
+
+    argv = ["hil", "run", "--set", "link.security.password=s3cret", "--set", "plant.payload_kg=1"]
+    monkeypatch.setattr(sys, "argv", argv)
+    describe(tmp_path, config.load(REPO / "hil.toml"), scenario.load("paper-nominal"))
+    command = json.loads((tmp_path / "version.json").read_text())["command"]
+    assert command == [*argv[:3], f"link.security.password={HIDDEN}", *argv[4:]]

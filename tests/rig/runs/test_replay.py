@@ -6,6 +6,7 @@ tuning change or the fits run inline do not."""
 
 from __future__ import annotations
 
+import shutil
 from collections import deque
 from pathlib import Path
 
@@ -225,6 +226,21 @@ def test_a_tuning_change_diverges(recorded: Path) -> None:
     out = replay(recorded, ["tuning.crossover_ratio=1.3"])
     first = out.first_beyond(1e-9)
     assert first is not None and out.delta.max() > 1e-3
+
+
+def test_a_set_point_where_the_recording_sent_none_diverges(recorded: Path, tmp_path) -> None:
+    """A build that commands where the recorded one sent nothing is a divergence too."""
+    folder = tmp_path / "run"
+    shutil.copytree(recorded, folder)
+    lines = (folder / "controller-1.csv").read_text().splitlines()
+    column = lines[0].split(",").index("theta_m_ref_sent_rad")
+    row = lines[400].split(",")
+    row[column] = "nan"
+    lines[400] = ",".join(row)
+    (folder / "controller-1.csv").write_text("\n".join(lines) + "\n")
+    out = replay(folder)
+    first = out.first_beyond(1e-9)
+    assert first is not None and np.isnan(out.recorded[first]), "not left out as not on the bus"
 
 
 def test_fits_computed_inline_instead_of_at_the_recorded_ticks_diverge(recorded: Path) -> None:
