@@ -11,8 +11,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from controller.core import ControllerCore
-from controller.under_test import PythonCore
 from protocol.errors import ConfigError
 
 
@@ -36,9 +34,12 @@ def load_factory(spec: str, search: Path | None = None) -> Any:
 
 
 def build_core(cfg: dict[str, Any], ts_s: float | None = None,
-               inline_fit: bool = True) -> ControllerCore | PythonCore:
+               inline_fit: bool = True) -> Any:
     """The controller under test of a validated configuration (not for ``external``: that one
     is not flexhil's to run)."""
+    from controller.core import ControllerCore  # the controller's numerics: only when built
+    from controller.under_test import PythonCore
+
     kind = cfg["controller"]["kind"]
     if kind == "builtin":
         return ControllerCore.from_config(cfg, ts_s, inline_fit)

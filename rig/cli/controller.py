@@ -16,8 +16,6 @@ from typing import Any
 
 import can
 
-from controller.core import ControllerCore
-from controller.node import ControllerNode, StepRow
 from protocol.bus import open_bus
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
@@ -26,7 +24,6 @@ from protocol.sessions import client_session
 from rig import config
 from rig.process import stop_on_signals, tune_for_realtime
 from rig.records.tickcsv import TickCsvWriter
-from rig.under_test import build_core
 from rig.zenoh_bus import open_link_bus
 
 EVENT_COLUMNS = ("core_tick", "event")  # the --events CSV (controller.node's record_event)
@@ -77,6 +74,10 @@ def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
+    from controller.core import ControllerCore  # here: every hil process imports this module
+    from controller.node import ControllerNode, StepRow
+    from rig.under_test import build_core
+
     core = build_core(cfg)  # a controller that does not load is told before the bus is opened
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
     bus = open_controller_bus(cfg, args.site)

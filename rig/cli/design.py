@@ -6,8 +6,6 @@ import argparse
 import json
 from typing import Any
 
-from controller.fractional import FractionalSettings
-from controller.tuning import Design, TuningRule, design
 from protocol.timing import TS_S
 from rig import config
 
@@ -28,6 +26,9 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from controller.fractional import FractionalSettings  # here: every hil process imports this
+    from controller.tuning import TuningRule, design
+
     cfg = config.load(args.config, args.overrides)
     omega = cfg["smith"]["omega0_rad_s"] if args.omega is None else args.omega
     rule = TuningRule.from_config(cfg)
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_table(d: Design, pm: float, wc: float) -> None:
+def _print_table(d: Any, pm: float, wc: float) -> None:
     from rich.console import Console
     from rich.table import Table
 

@@ -7,7 +7,6 @@ import json
 import sys
 from typing import Any
 
-from controller.identify import IdentifySettings, identify
 from rig import config
 from rig.records.samples import load_trace
 
@@ -25,6 +24,11 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from controller.identify import (  # here: every hil process imports this
+        IdentifySettings,
+        identify,
+    )
+
     cfg = config.load(args.config, args.overrides)
     skipped: list[int] = []
     t, theta_ref, theta_m, gauge = load_trace(args.file, skipped)

@@ -6,7 +6,7 @@ clock, the link and the controller, and the bus figures, read from the processes
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,8 +18,10 @@ from rig.records.buslog import BUS_LOG
 from rig.runs import merge
 from rig.runs import metrics as M
 from rig.runs.orchestrator import RunState
-from rig.runs.sil import SimResult
 from rig.scenario import Scenario
+
+if TYPE_CHECKING:  # the SIL loop's numerics load only with a SIL run
+    from rig.runs.sil import SimResult
 
 
 def evaluate_sil(result: SimResult, scenario: Scenario, mode: str = "sil") -> dict[str, Any]:

@@ -105,6 +105,7 @@ class Orchestrator:
         self._stop = threading.Event()
         self.keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
         self._seen: dict[str, tuple[float, float]] = {}  # name -> (last token put, last delete)
+        self._console: Child | None = None  # started beside the controller, waiting for it
         (folder / "logs").mkdir(exist_ok=True)
 
     def stop(self, reason: str = "interrupted") -> None:
@@ -167,6 +168,7 @@ class Orchestrator:
         external one's first HEARTBEAT_CONTROLLER on the rig bus (False: the run failed)."""
         if self.cfg["controller"]["kind"] != "external":
             self._start_controller()
+            self._console = self._spawn_console("--after", "controller")  # starts up meanwhile
             return self._await("controller", session)
         wait_s = self.cfg["controller"]["external_wait_s"]
         self.tell(f"hil run: waiting up to {wait_s:g} s for the external controller (its "
@@ -184,6 +186,13 @@ class Orchestrator:
         finally:
             bus.shutdown()
         return False
+
+    def _spawn_console(self, *extra: str) -> Child:
+        """The scripted console, playing the scenario's own file (wherever it is) once it is
+        alive."""
+        script = str(self.scenario.path or self.scenario.name)
+        return self._spawn("console", "--script", script, "--log",
+                           str(self.folder / "console.json"), *extra)
 
     def _live(self) -> list[Child]:
         return [c for c in self.state.children if not c.retired]
@@ -256,9 +265,7 @@ class Orchestrator:
     # -- the scenario ---------------------------------------------------------------------------
 
     def _play(self, session: Any) -> None:
-        script = str(self.scenario.path or self.scenario.name)  # its own file, wherever it is
-        console = self._spawn("console", "--script", script, "--log",
-                              str(self.folder / "console.json"))
+        console = self._console or self._spawn_console()
         if not self._await("console", session):
             return
         t0 = time.time()

@@ -1,6 +1,7 @@
 """A complete run of a scenario, in SIL (``hil sim``) or over the bus and link (``hil run``): the
 run, its evaluation, and the run folder with ``metrics.json``, ``trace.csv``, the plots and
-``report.html`` (DESIGN §5). Both write the same metrics, figures and report.
+``report.html`` (DESIGN §5). Both write the same metrics, figures and report. The plotting and
+the SIL numerics are imported when a run needs them: ``hil run`` starts its processes first.
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ from rig.records import trace as tracefile
 from rig.runs import folder as run_folder
 from rig.runs.evaluate import evaluate_hil, evaluate_sil
 from rig.runs.orchestrator import Orchestrator, bus_log_path
-from rig.runs.report import write_html, write_report
-from rig.runs.sil import simulate
 from rig.scenario import Scenario
 
 
@@ -26,6 +25,9 @@ def run_sil(scenario: Scenario, base_cfg: dict[str, Any], root: Path = run_folde
     """Run ``scenario`` (and its [compare] variant) in SIL; write and return its run folder.
     With ``interrupts``, a signal stops the simulation at its next tick: the run is then cut
     short and the comparison left out; the results are written whatever comes."""
+    from rig.runs.report import write_report
+    from rig.runs.sil import simulate
+
     cfg = scenario.config(base_cfg)
     stop = interrupts or (lambda: False)
     main = simulate(cfg, scenario, (lambda f: progress("run", f)) if progress else None,
@@ -70,6 +72,7 @@ def run_hil(scenario: Scenario, base_cfg: dict[str, Any], config_path: str,
     if on_orchestrator:
         on_orchestrator(orchestrator)
     state = orchestrator.run()
+    from rig.runs.report import write_html, write_report  # plotting loads once the rig is done
     jsondoc.write(folder / "run.json", state.as_json())
     body, trace = evaluate_hil(folder, cfg, scenario, state)
     jsondoc.write(folder / "metrics.json", body)

@@ -3,12 +3,15 @@
 Run alone with ``pytest -m hil``. The bus backend comes from ``$HIL_BUS`` (e.g.
 ``socketcan:vcan0``); by default udp_multicast on a port of the test's own. Each scenario must meet
 its expectations (mode "hil"), and agree with the same scenario in SIL within stated tolerances.
-The runs go through flexhil's pytest fixtures (rig.testing.plugin): ``hil_rig.run`` is ``hil
-run`` on the test's own ports, ``hil_sil`` is ``hil sim``.
+The runs go through flexhil's pytest fixture ``hil_rig`` (rig.testing.plugin): ``hil_rig.run``
+is ``hil run`` on the test's own ports. The SIL side is each scenario's golden SIL metrics
+(tests/rig/runs/golden, which tests/rig/runs/test_sil_scenarios.py checks a fresh ``hil sim``
+reproduces).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -17,6 +20,7 @@ from protocol.bus import bus_from_env
 from rig import scenario
 from rig.cli.main import main as hil_main
 from tests.conftest import REPO
+from tests.rig.runs.test_sil_scenarios import GOLDEN
 
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
 # one rerun: a scenario runs in real time on a shared 2-core VM whose scheduling stalls of up to
@@ -40,14 +44,14 @@ def bus_sets(hil_config) -> list[str]:
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_scenario_over_bus_and_link(name, hil_rig, hil_sil, hil_config):
+def test_scenario_over_bus_and_link(name, hil_rig, hil_config):
     run = hil_rig.run(name, *bus_sets(hil_config))
     hil = run.body
     assert run.passed, run.failed()
     assert hil["bus"]["lost_frames"] == 0 or name in ("link-loss", "controller-restart")
     if any(e.kind == "controller_restart" for e in scenario.load(name).events):
         return  # a process kill has no SIL counterpart
-    sil = hil_sil(name).body
+    sil = json.loads((GOLDEN / f"{name}.json").read_text())  # its SIL run, as it is today
     for est, tol in (("omega", AGREE_OMEGA_PCT), ("tau", AGREE_TAU_PCT)):
         if sil["estimates"][est] and hil["estimates"][est]:
             a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]

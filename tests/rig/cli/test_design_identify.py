@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from rig.cli.main import main
 from tests.conftest import DATA
 
 TRUTHS = json.loads((DATA / "truths.json").read_text())
@@ -62,7 +63,16 @@ def test_identify_reference_traces(trace):
         assert truth["onset_s"] < lock["converged_at"] < truth["onset_s"] + 0.7
 
 
-def test_identify_bad_file_gives_one_line(tmp_path):
+def test_identify_bad_file_gives_one_line(tmp_path, capsys):
+    """In this process (hil's main, as the console script calls it): five starts of a process
+    would cost more than the checks."""
+
+    def hil(*args: str) -> subprocess.CompletedProcess:
+        capsys.readouterr()
+        code = main(list(args))
+        out = capsys.readouterr()
+        return subprocess.CompletedProcess(args, code, out.out, out.err)
+
     bad = tmp_path / "bad.csv"
     bad.write_text("t,theta_m\n0,0\n")
     out = hil("identify", str(bad))

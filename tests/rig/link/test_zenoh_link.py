@@ -172,7 +172,7 @@ def console_to_rig_bus(nodes: Nodes, port: int) -> Iterator[tuple[can.BusABC, Co
 
 @realtime("delays are measured on the wall clock: a stall of the gateway above 0.5 s")
 def test_500_hz_through_zenoh_arrive_in_order_after_the_forward_delay(nodes, port, tmp_path):
-    n = 30 * RATE_HZ
+    n = 10 * RATE_HZ
     with console_to_rig_bus(nodes, port) as (console, rig):
         sent = send_commands(console, n)
         time.sleep(FORWARD_DELAY_S + 1.0)

@@ -21,7 +21,7 @@ from tests.nodes import endpoint_of
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
 SCENARIO_S = 34.0  # paper-nominal
-KILL_AT_S = 10.0
+KILL_AT_S = 5.0  # after the first move's start, before any move's window is complete
 
 
 def start_run(port: int, runs: Path, *extra: str, scenario: str = "paper-nominal"
