@@ -15,13 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
+from protocol.sessions import session_config, wait_alive
 from tests.conftest import REPO
-from tests.nodes import endpoint_of
+from tests.nodes import RIG, endpoint_of
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
 SCENARIO_S = 34.0  # paper-nominal
-KILL_AT_S = 5.0  # after the first move's start, before any move's window is complete
+KILL_AT_S = 5.0  # into the scenario: after the first move's start, before its window ends
 
 
 def start_run(port: int, runs: Path, *extra: str, scenario: str = "paper-nominal"
@@ -63,6 +65,28 @@ def alive(pid: int) -> bool:
         return False
 
 
+def wait_scenario_start(port: int, timeout_s: float = 60.0) -> None:
+    """Return once the scripted console plays the scenario: it declares its liveliness token
+    then (after the controller's: hil console --after controller)."""
+    end = time.monotonic() + timeout_s
+    session = None
+    try:
+        while time.monotonic() < end:
+            if session is None:
+                try:
+                    session = zenoh.open(session_config([endpoint_of(port)], listen=False,
+                                                        connect_timeout_s=0.5))
+                except zenoh.ZError:
+                    time.sleep(0.1)
+                    continue
+            if wait_alive(session, RIG.alive("console"), 0.5):
+                return
+    finally:
+        if session is not None:
+            session.close()
+    pytest.fail(f"the scenario did not start within {timeout_s} s")
+
+
 def child_pid(run: subprocess.Popen, name: str, timeout_s: float = 60.0) -> int:
     """The pid of ``hil NAME`` started by ``run``, once it is there."""
     end = time.monotonic() + timeout_s
@@ -82,8 +106,8 @@ def child_pid(run: subprocess.Popen, name: str, timeout_s: float = 60.0) -> int:
 def test_a_process_killed_mid_run_ends_it_named_with_the_folder_written(name, port, tmp_path):
     run = start_run(port, tmp_path)
     try:
-        child_pid(run, "console")
-        time.sleep(KILL_AT_S)  # into the scenario (the console plays it from its start)
+        wait_scenario_start(port)
+        time.sleep(KILL_AT_S)  # into the scenario
         below = descendants(run.pid)
         os.kill(child_pid(run, name), signal.SIGKILL)
         killed = time.monotonic()
@@ -183,7 +207,7 @@ def test_an_interrupted_run_keeps_its_results(sig, port, tmp_path):
         "to_rad = 0.5", "to_rad = 0.3", 1))
     run = start_run(port, tmp_path, scenario=str(own))
     try:
-        child_pid(run, "console")
+        wait_scenario_start(port)
         time.sleep(KILL_AT_S)
         below = descendants(run.pid)
         run.send_signal(sig)
