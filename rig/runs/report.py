@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import base64
 import html
-import re
 import shlex
 from pathlib import Path
 from typing import Any
@@ -28,10 +27,6 @@ Trace = dict[str, np.ndarray]
 FOLDER_FILES = ("trace.csv", "trace-comparison.csv", "metrics.json", "run.json", "config.toml",
                 "scenario.toml", "version.json")
 """The files of a run folder the report links first (rig.runs.pipeline, rig.runs.folder)."""
-SECRET = re.compile(r'^(\s*password\s*=)\s*(?!""\s*$)\S.*$', re.MULTILINE)
-"""A configuration line that holds a secret ([link.security] password) when it is not empty."""
-
-
 def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
              outages: list[dict[str, Any]] = ()) -> Path:
     fig, ax = plt.subplots(figsize=(10, 4.5))
@@ -235,18 +230,14 @@ def _files(folder: Path, report: Path) -> str:
 
 
 def _configuration(folder: Path) -> str:
-    """The effective configuration that ran (``config.toml``), folded."""
+    """The effective configuration that ran (``config.toml``, its secrets already hidden by
+    rig.runs.folder.describe), folded."""
     path = folder / "config.toml"
     if not path.is_file():
         return ""
     return (f"<h2>Configuration</h2><details><summary>config.toml (after --set and the "
-            f"scenario's [config])</summary><pre>{_e(_masked(path.read_text()))}</pre>"
+            f"scenario's [config])</summary><pre>{_e(path.read_text())}</pre>"
             "</details>")
-
-
-def _masked(toml_text: str) -> str:
-    """The configuration without its secrets: a report is shared, a password is not."""
-    return SECRET.sub(r'\1 "(hidden)"', toml_text)
 
 
 def _version(folder: Path) -> str:
