@@ -25,12 +25,17 @@ def die_with_parent() -> None:
     parent = os.environ.pop(PARENT_ENV, None)
     if parent is None:
         return
+    end_with_parent()
+    if os.getppid() != int(parent):
+        sys.exit(3)
+
+
+def end_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when its parent ends (no-op where it cannot)."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     except (OSError, AttributeError):
         pass
-    if os.getppid() != int(parent):
-        sys.exit(3)
 
 
 def tune_for_realtime(priority: int = 0, all_threads: bool = False) -> list[str]:

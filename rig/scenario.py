@@ -6,6 +6,7 @@
     [[moves]]   at_s, to_rad, duration_s, shape = "quintic" | "ramp" | "step"   (tip reference)
     [[events]]  at_s, kind, value    kinds and value ranges: protocol.faults (``event``)
     [[expect]]  metric, op, bound, mode = "both" | "sil" | "hil"   (names: METRICS)
+    [sweep]     seeds, compare; [sweep.grid] "section.key" = values   (what hil sweep runs)
 
 Errors (ScenarioError) name the file, the key and the rule, like the configuration's.
 """
@@ -19,9 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from protocol.errors import MISSING, Bare, ScenarioError
+from protocol.errors import MISSING, Bare, ConfigError, ScenarioError
 from protocol.faults import EVENTS, owner
 from rig import config, defaults
+from rig.sweep.grid import Axis, make_axis
 
 SCENARIO_DIR = Path("scenarios")
 SHAPES = ("quintic", "ramp", "step")
@@ -44,6 +46,8 @@ METRICS = {  # the figures an expectation may bound (rig.runs.metrics computes t
     "tau.lock_error_pct": Metric("%", "|error| of the first tau lock (round trip)"),
     "moves.overshoot_pct_max": Metric("%", "largest overshoot of the tuned moves (made with "
                                       "omega and tau locked on the present plant)"),
+    "moves.overshoot_pct_all_max": Metric("%", "largest overshoot of every move, tuned or not "
+                                          "(before identification too)"),
     "moves.settling_excess_s_max": Metric("s", "largest (5 % settling time - true delay) of "
                                           "the tuned moves"),
     "events.move_settling_s_max": Metric("s", "largest settling time of the first move after "
@@ -128,6 +132,9 @@ class Scenario:
     events: tuple[Event, ...] = ()
     expectations: tuple[Expectation, ...] = field(default_factory=tuple)
     path: Path | None = field(default=None, compare=False)  # the file it was read from
+    sweep_axes: tuple[Axis, ...] = ()  # [sweep.grid]: what hil sweep runs without --grid
+    sweep_seeds: int = 1
+    sweep_compare: bool = False
 
     def config(self, base: dict[str, Any], extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """``base`` (a loaded hil.toml) with this scenario's overrides (and ``extra``) applied."""
@@ -244,11 +251,19 @@ KEYS: dict[str, Key] = {
     "expect.bound": Key("the bound, in the metric's unit"),
     "expect.mode": Key("the runs it judges: sil (hil sim), hil (hil run) or both", "string",
                        choices=MODES, default="both"),
+    "sweep.grid": Key('the grid of hil sweep without --grid: one "section.key" = values per '
+                      'axis, values as for --grid ("V1,V2,..." or "start:stop:count") or a '
+                      "TOML array", "table", default=Bare("(none: hil sweep needs --grid)"),
+                      rule="any hil.toml key but the seeds"),
+    "sweep.seeds": Key("seeds per cell without --seeds (seed k adds k to gauge.seed and "
+                       "link.seed)", "integer", lo=1, hi=1000, default=1),
+    "sweep.compare": Key("hil sweep without --compare runs the [compare] variant too (adaptation "
+                         "off when there is no [compare])", "boolean", default=False),
 }
 """Every key of the scenario tables (``table.key``), as validated by :func:`load`."""
 TABLES: dict[str, tuple[str, ...] | None] = {
     table: tuple(k.partition(".")[2] for k in KEYS if k.startswith(table + ".")) or None
-    for table in ("scenario", "config", "compare", "moves", "events", "expect")}
+    for table in ("scenario", "config", "compare", "moves", "events", "expect", "sweep")}
 """The tables of a scenario file and their keys (KEYS; None: hil.toml keys, rig.config.RULES);
 anything else is an error."""
 ARRAYS = ("moves", "events", "expect")
@@ -269,10 +284,41 @@ def load(name_or_path: str) -> Scenario:
     moves = tuple(_move(src, i, m, duration) for i, m in enumerate(data.get("moves", [])))
     events = tuple(_event(src, i, e, duration) for i, e in enumerate(data.get("events", [])))
     expectations = tuple(_expect(src, i, e) for i, e in enumerate(data.get("expect", [])))
+    sweep = data.get("sweep", {})
     return Scenario(name=head.get("name", path.stem), description=head.get("description", ""),
                     duration_s=duration, overrides=dict(data.get("config", {})),
                     compare=dict(data.get("compare", {})), moves=moves, events=events,
-                    expectations=expectations, path=path.resolve())
+                    expectations=expectations, path=path.resolve(),
+                    sweep_axes=_sweep_axes(src, sweep.get("grid", {})),
+                    sweep_seeds=_count(src, "sweep.seeds", _field(src, "sweep", sweep,
+                                                                  "sweep.seeds")),
+                    sweep_compare=_flag(src, "sweep.compare", sweep.get("compare", False)))
+
+
+def _sweep_axes(src: str, grid: Any) -> tuple[Axis, ...]:
+    """[sweep.grid] as axes (each checked as --grid checks it)."""
+    if not isinstance(grid, dict):
+        raise ScenarioError(src, "sweep.grid", grid, 'must be a table: [sweep.grid] then '
+                            '"section.key" = values')
+    axes = []
+    for key, values in grid.items():
+        try:
+            axes.append(make_axis(key, values, src))
+        except ConfigError as err:
+            raise ScenarioError(src, f"sweep.grid.{key}", err.value, err.rule) from None
+    return tuple(axes)
+
+
+def _count(src: str, key: str, value: float) -> int:
+    if not value.is_integer():
+        raise ScenarioError(src, key, value, "must be an integer")
+    return int(value)
+
+
+def _flag(src: str, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(src, key, value, "must be true or false")
+    return value
 
 
 def _check_layout(src: str, data: dict[str, Any]) -> None:

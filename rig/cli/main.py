@@ -26,11 +26,12 @@ from rig.cli import (
     replay,
     run,
     sim,
+    sweep,
 )
 from rig.process import die_with_parent
 
-SUBCOMMANDS = (init, run, sim, replay, emulator, gateway, controller, console, fault, identify,
-               design, bench, keys)
+SUBCOMMANDS = (init, run, sim, sweep, replay, emulator, gateway, controller, console, fault,
+               identify, design, bench, keys)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -122,6 +122,12 @@ TABLE_TEXT = {
                "[metrics](#metrics)) must satisfy `value op bound`. A metric the run could not "
                "compute (no complete move, lock or event of its kind) fails the expectation and "
                "the summary says why."),
+    "sweep": ("the grid `hil sweep` runs when given no `--grid`",
+              "What `hil sweep SCENARIO` runs without `--grid`, `--seeds` or `--compare`: "
+              "`[sweep.grid]` holds one `\"section.key\" = values` per axis, any of the "
+              "[hil.toml keys](#hiltoml-keys-for-config-and-compare) but the seeds, its values "
+              "written as for `--grid` (`\"V1,V2,...\"`, `\"start:stop:count\"`) or as a TOML "
+              "array. Each cell is one SIL run with those values on top of `[config]`."),
 }
 """What each table of rig.scenario.TABLES holds: (in short, in full); a table without text
 fails the generator."""

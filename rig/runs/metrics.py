@@ -215,6 +215,7 @@ def summary(metrics: dict[str, Any]) -> dict[str, float | None]:
     # with no identification reported, every move is made with the model the controller has
     after = _tuned_moves(moves, est, events) if metrics.get("identifies", True) else moves
     out["moves.overshoot_pct_max"] = _max(m["overshoot_pct"] for m in after)
+    out["moves.overshoot_pct_all_max"] = _max(m["overshoot_pct"] for m in moves)
     out["moves.settling_excess_s_max"] = _max(m["settling_5pct_s"] - m["tau_truth_s"]
                                               for m in after)
     out["moves.steady_state_error_rad_max"] = _max(abs(m["steady_state_error_rad"])

@@ -6,12 +6,9 @@ event (Figs. 9-10), each with the comparison run (e.g. adaptation off) beside it
 
 from __future__ import annotations
 
-import base64
-import html
 import shlex
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
 
 import matplotlib
 
@@ -21,6 +18,11 @@ import numpy as np  # noqa: E402
 
 from rig.records import jsondoc  # noqa: E402
 from rig.records.buslog import BUS_LOG  # noqa: E402
+from rig.records.html import e as _e  # noqa: E402
+from rig.records.html import figure as _figure  # noqa: E402
+from rig.records.html import href as _href  # noqa: E402
+from rig.records.html import table as _table  # noqa: E402
+from rig.records.html import write_page  # noqa: E402
 from rig.runs.metrics import CHANGES, verdict_mark  # noqa: E402
 
 Trace = dict[str, np.ndarray]
@@ -154,13 +156,7 @@ def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:
              f"<p><b>Cut short:</b> {_e(m['reason'])}</p>" if m.get("reason") else "",
              *map(_figure, figures[:1]), *_tables(m), *map(_figure, figures[1:]),
              _files(folder, path), _configuration(folder), _version(folder)]
-    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}"
-             "table{border-collapse:collapse;margin:8px 0}"
-             "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
-             "pre{background:#f4f4f4;padding:6px;overflow-x:auto}")
-    path.write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>{_e(m['scenario'])}"
-                    f"</title><style>{style}</style></head><body>{''.join(parts)}</body></html>")
-    return path
+    return write_page(path, m["scenario"], parts)
 
 
 def _tables(m: dict[str, Any]) -> list[str]:
@@ -208,13 +204,6 @@ def _tables(m: dict[str, Any]) -> list[str]:
     return parts
 
 
-def _figure(png: Path) -> str:
-    """A figure embedded in the page (``data:image/png;base64``), linked to its PNG beside it."""
-    data = base64.b64encode(png.read_bytes()).decode("ascii")
-    return (f'<h2>{_e(png.stem)}</h2><a href="{_href(png.name)}"><img alt="{_e(png.stem)}" '
-            f'src="data:image/png;base64,{data}" style="max-width:100%"></a>')
-
-
 def _files(folder: Path, report: Path) -> str:
     """Links to the files of the run folder: the usual ones first, then the others (the bus
     log, the processes' records and logs, the figures)."""
@@ -250,25 +239,3 @@ def _version(folder: Path) -> str:
             ["command", shlex.join(v.get("command") or [])],
             *[[name, version] for name, version in (v.get("packages") or {}).items()]]
     return _table("Version", ["what", "version"], rows)
-
-
-def _href(name: str) -> str:
-    return _e(quote(name))
-
-
-def _e(text: Any) -> str:
-    return html.escape(str(text))
-
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return _e(v)
-
-
-def _table(title: str, head: list[str], rows: list[list[Any]]) -> str:
-    th = "".join(f"<th>{_e(h)}</th>" for h in head)
-    body = "".join("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<h2>{_e(title)}</h2><table><tr>{th}</tr>{body}</table>"
