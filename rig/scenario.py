@@ -254,7 +254,8 @@ KEYS: dict[str, Key] = {
     "sweep.grid": Key('the grid of hil sweep without --grid: one "section.key" = values per '
                       'axis, values as for --grid ("V1,V2,..." or "start:stop:count") or a '
                       "TOML array", "table", default=Bare("(none: hil sweep needs --grid)"),
-                      rule="any hil.toml key but the seeds"),
+                      rule="any hil.toml key but the seeds, or moves.scale (every move's target "
+                           "times this, in [0.01, 6])"),
     "sweep.seeds": Key("seeds per cell without --seeds (seed k adds k to gauge.seed and "
                        "link.seed)", "integer", lo=1, hi=1000, default=1),
     "sweep.compare": Key("hil sweep without --compare runs the [compare] variant too (adaptation "

@@ -29,8 +29,9 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
                               description=__doc__.split("\n\n")[0])
     p.add_argument("scenario", help="scenario name (scenarios/NAME.toml) or file")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=VALUES",
-                   help="an axis: KEY=V1,V2,... or KEY=start:stop:count (repeatable; default "
-                        "the scenario's [sweep.grid])")
+                   help="an axis: KEY=V1,V2,... or KEY=start:stop:count, KEY a hil.toml key "
+                        "or moves.scale (every move's target times this); repeatable; default "
+                        "the scenario's [sweep.grid]")
     p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="runs per cell, seed k adding k to gauge.seed and link.seed "
                         "(default the scenario's [sweep] seeds, else 1)")
@@ -85,7 +86,10 @@ def _compare(items: list[str] | None, scen: scenario.Scenario) -> dict[str, Any]
     if items is None:
         return (dict(scen.compare) or dict(DEFAULT_COMPARE)) if scen.sweep_compare else None
     if items:
-        return dict(config.parse_override(item) for item in items)
+        try:
+            return dict(config.parse_override(item) for item in items)
+        except ConfigError as err:
+            raise ConfigError("--compare", err.key, err.value, err.rule) from None
     return dict(scen.compare) or dict(DEFAULT_COMPARE)
 
 

@@ -3,7 +3,8 @@ cells they span, each with the seed and variant it runs with.
 
 An axis is ``KEY=V1,V2,…`` (TOML values: numbers, booleans, strings) or ``KEY=start:stop:count``
 (``count`` values evenly spaced from ``start`` to ``stop``, both included); in a scenario file the
-values may also be a TOML array. KEY is any hil.toml key (rig.config.RULES). A cell is one value
+values may also be a TOML array. KEY is any hil.toml key (rig.config.RULES) or a key of the
+scenario (SCENARIO_AXES). A cell is one value
 of every axis; its seed index ``s`` adds ``s`` to every generator seed (SEED_KEYS), so seed 0 is
 the configuration as given and a cell is deterministic.
 """
@@ -20,6 +21,9 @@ from typing import Any
 from protocol.errors import ConfigError
 from rig import config
 
+SCENARIO_AXES = {"moves.scale": (0.01, 6.0)}
+"""Grid keys of the scenario rather than of hil.toml, and their range: ``moves.scale`` multiplies
+every move's target (the move amplitude), within the scenario's ±3 rad."""
 SEED_KEYS = ("gauge.seed", "link.seed")
 """The generator seeds of a SIL run (gauge noise; link jitter and loss)."""
 MAX_RANGE_COUNT = 1000
@@ -68,7 +72,7 @@ def make_axis(key: str, values: Any, source: str) -> Axis:
 
 
 def _check_key(key: str, source: str) -> None:
-    if key not in config.RULES:
+    if key not in config.RULES and key not in SCENARIO_AXES:
         close = difflib.get_close_matches(key, list(config.RULES), n=1)
         hint = f" (did you mean {close[0]}?)" if close else " (any key of hil.toml)"
         raise ConfigError(source, key, "", "unknown key" + hint)
@@ -106,7 +110,7 @@ class Cell:
     def overrides(self, base: dict[str, Any], compare: dict[str, Any]) -> dict[str, Any]:
         """The hil.toml overrides of this cell: its grid values, the comparison's (variant
         ``compare``) and its seeds, offset from those of ``base`` (the scenario's config)."""
-        out = dict(self.values)
+        out = {k: v for k, v in self.values if k not in SCENARIO_AXES}
         if self.variant == "compare":
             out.update(compare)
         for key in SEED_KEYS:
@@ -134,5 +138,6 @@ def cell_id(scenario_text: str, cfg: dict[str, Any], cell: Cell) -> str:
     """A digest of everything a cell's result depends on but the code: the scenario file, the
     cell's effective configuration, its seed and variant (a rerun reuses rows with its id)."""
     doc = json.dumps({"scenario": scenario_text, "config": cfg, "seed": cell.seed,
-                      "variant": cell.variant}, sort_keys=True, default=str)
+                      "variant": cell.variant, "values": cell.values}, sort_keys=True,
+                     default=str)
     return hashlib.sha256(doc.encode()).hexdigest()[:16]

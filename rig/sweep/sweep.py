@@ -5,6 +5,7 @@ sweep.json, maps and report.html, written whatever comes (Ctrl-C: the cells that
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -13,11 +14,12 @@ from typing import Any
 
 from protocol.errors import ConfigError
 from rig.records import jsondoc
-from rig.scenario import Scenario
+from rig.scenario import KEYS, Scenario
 from rig.sweep import grid, store
 from rig.sweep.cell import FIGURES, CellJob
 from rig.sweep.engine import Engine, run_jobs
 
+MOVE_LIMIT_RAD = float(KEYS["moves.to_rad"].hi)  # type: ignore[arg-type]
 DEFAULT_COMPARE = {"smith.adaptive": False}
 """The comparison variant of ``--compare`` for a scenario without a [compare] table."""
 
@@ -52,9 +54,17 @@ class Sweep:
         """Every cell and its job (configuration validated here: a bad grid value is an error
         before anything runs)."""
         scenario_cfg = self.scenario.config(self.base_cfg)
+        if self.compare:
+            try:
+                self.scenario.config(self.base_cfg, self.compare)
+            except ConfigError as err:
+                raise ConfigError("--compare", err.key, err.value, err.rule) from None
         for axis in self.axes:
             for value in axis.values:
-                _check_value(self.scenario, self.base_cfg, axis.key, value)
+                if axis.key in grid.SCENARIO_AXES:
+                    _check_scenario_value(axis.key, value)
+                else:
+                    _check_value(self.scenario, self.base_cfg, axis.key, value)
         text = self.scenario.path.read_text() if self.scenario.path else repr(self.scenario)
         cells = grid.cells(self.axes, self.seeds, self.compare is not None)
         jobs = []
@@ -65,7 +75,7 @@ class Sweep:
             except ConfigError as err:
                 raise ConfigError("--grid", err.key, err.value,
                                   f"{err.rule} (in the cell {dict(cell.values)})") from None
-            jobs.append(CellJob(i, grid.cell_id(text, cfg, cell), cfg, self.scenario,
+            jobs.append(CellJob(i, grid.cell_id(text, cfg, cell), cfg, _scaled(self.scenario, cell),
                                 self.figures, stable_ripple_rad))
         return cells, jobs
 
@@ -78,6 +88,24 @@ def _check_value(scenario: Scenario, base: dict[str, Any], key: str, value: Any)
         if err.key == key:
             raise ConfigError("--grid", key, value, err.rule) from None
         raise
+
+
+def _check_scenario_value(key: str, value: Any) -> None:
+    lo, hi = grid.SCENARIO_AXES[key]
+    if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
+        raise ConfigError("--grid", key, value, f"must be a number in [{lo:g}, {hi:g}]")
+
+
+def _scaled(scenario: Scenario, cell: grid.Cell) -> Scenario:
+    """The scenario of a cell with a ``moves.scale`` value: every move's target scaled."""
+    scale = dict(cell.values).get("moves.scale")
+    if scale is None:
+        return scenario
+    moves = tuple(dataclasses.replace(m, to_rad=m.to_rad * scale) for m in scenario.moves)
+    if any(abs(m.to_rad) > MOVE_LIMIT_RAD for m in moves):
+        raise ConfigError("--grid", "moves.scale", scale,
+                          f"takes a move beyond ±{MOVE_LIMIT_RAD:g} rad")
+    return dataclasses.replace(scenario, moves=moves)
 
 
 @dataclass

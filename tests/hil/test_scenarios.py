@@ -22,7 +22,8 @@ from rig.cli.main import main as hil_main
 from tests.conftest import REPO
 from tests.rig.runs.test_sil_scenarios import GOLDEN
 
-SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml"))
+SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml")
+                   if not scenario.load(str(p)).sweep_axes)  # a map is hil sweep's, not a run's
 # one rerun: a scenario runs in real time on a shared 2-core VM whose scheduling stalls of up to
 # 0.6 s (a controller that falls behind by more than the link delay) are not the rig's to remove
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1)]
