@@ -13,6 +13,7 @@ import os
 import socket
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,6 +29,16 @@ FIGURES = (
 expectations name."""
 TIMING = ("worker", "wall_s", "realtime_factor")
 """Columns that depend on where and when a cell ran, not on what it computed."""
+STOPPED = "stopped: the sweep was stopped while this cell ran"
+
+
+def _never() -> bool:
+    return False
+
+
+stop_requested: Callable[[], bool] = _never
+"""Polled by a running cell at every tick: a local pool's processes set it to the sweep's stop
+event (rig.sweep.engine), so a stopped sweep does not wait for its running cells."""
 
 
 @dataclass(frozen=True)
@@ -52,9 +63,10 @@ def run_cell(job: CellJob) -> dict[str, Any]:
     start = time.perf_counter()
     row: dict[str, Any] = {"index": job.index, "cell_id": job.cell_id, "error": ""}
     try:
-        result = simulate(job.cfg, job.scenario)
+        result = simulate(job.cfg, job.scenario, stop=stop_requested)
         if result.cut_short:
-            raise RuntimeError("the simulation was cut short")
+            row.update(passed=False, stable=False, error=STOPPED)
+            return row
         body = evaluate_sil(result, job.scenario)
         figures = {**body["summary"], "safety.drive_faults": body["safety"]["drive_faults"]}
         row.update({name: _number(figures.get(name)) for name in job.figures})

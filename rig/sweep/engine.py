@@ -16,7 +16,8 @@ from typing import Any
 
 from protocol.errors import ConfigError, LinkError
 from rig.process import end_with_parent
-from rig.sweep.cell import CellJob, run_cell
+from rig.sweep import cell
+from rig.sweep.cell import STOPPED, CellJob, run_cell
 
 POLL_S = 0.2  # how often the feeding loop looks at the stop request [s]
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://")
@@ -27,20 +28,24 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def _local_worker_start() -> None:
-    """A pool process: Ctrl-C is the sweep's to handle (a cell is never cut short by it), and
-    the process ends with the sweep however the sweep ends."""
+def _local_worker_start(stop: Any) -> None:
+    """A pool process: Ctrl-C is the sweep's to handle (its running cell ends at the next tick
+    once the sweep sets ``stop``), and the process ends with the sweep however the sweep ends."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     end_with_parent()
+    cell.stop_requested = stop.is_set
 
 
 @dataclass
 class Engine:
-    """An open executor and what to call it in reports."""
+    """An open executor, what to call it in reports, and how to stop the cells it runs
+    (``stop_running``: None when they cannot be stopped, as on a Dask cluster: they are
+    abandoned)."""
 
     executor: cf.Executor
     description: str
     workers: int
+    stop_running: Callable[[], None] | None = None
 
 
 @contextlib.contextmanager
@@ -53,10 +58,13 @@ def open_engine(workers: int | None, scheduler: str | None,
             yield engine
         return
     n = workers or default_workers()
-    pool = cf.ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_local_worker_start)
+    context = multiprocessing.get_context("spawn")
+    stop = context.Event()
+    pool = cf.ProcessPoolExecutor(n, mp_context=context, initializer=_local_worker_start,
+                                  initargs=(stop,))
     try:
-        yield Engine(pool, f"local pool of {n} worker process{'es' if n > 1 else ''}", n)
+        yield Engine(pool, f"local pool of {n} worker process{'es' if n > 1 else ''}", n,
+                     stop.set)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -96,13 +104,17 @@ def run_jobs(engine: Engine, jobs: list[CellJob], on_row: Callable[[dict[str, An
     while pending:
         done, _ = cf.wait(pending, timeout=POLL_S, return_when=cf.FIRST_COMPLETED)
         for future in done:
-            job = pending.pop(future)
-            on_row(_row_of(future, job))
+            row = _row_of(future, pending.pop(future))
+            if row.get("error") != STOPPED:
+                on_row(row)
         if not stopped and stop():
             stopped = True
             for future in list(pending):
                 if future.cancel():
                     pending.pop(future)
+            if engine.stop_running is None:
+                break  # cells on a cluster cannot be stopped: they are left to end there
+            engine.stop_running()
     return not stopped
 
 
