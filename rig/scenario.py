@@ -13,9 +13,11 @@ Errors (ScenarioError) name the file, the key and the rule, like the configurati
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -145,6 +147,12 @@ class Scenario:
             config.apply_override(cfg, item)
         config.validate(cfg, f"scenario {self.name}")
         return cfg
+
+    def with_sets(self, items: Iterable[str]) -> Scenario:
+        """This scenario with ``--set KEY=VALUE`` items on top of its [config]: the command line
+        wins over the scenario (in a hil run too: its processes get them last)."""
+        cli = dict(config.parse_override(item) for item in items)
+        return dataclasses.replace(self, overrides={**self.overrides, **cli})
 
     def override_items(self, extra: dict[str, Any] | None = None) -> list[str]:
         """This scenario's overrides (and ``extra``) as ``KEY=VALUE`` items, as for ``--set``."""

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from typing import Any
 
@@ -23,9 +22,7 @@ def load(args: argparse.Namespace, mode: str
     scen = scenario.load(args.scenario)
     if not args.no_expectations:
         scen.require_expectations(mode)
-    # --set wins over the scenario's [config] (in hil run too: its processes get it last)
-    cli = dict(config.parse_override(item) for item in args.overrides)
-    scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
+    scen = scen.with_sets(args.overrides)
     _check_controller(scen, scen.config(cfg)["controller"], mode)
     return cfg, scen, f"config {config.origin(path)}; scenario {config.origin(scen.path)}"
 

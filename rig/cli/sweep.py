@@ -9,7 +9,6 @@ or a cell raised an error: its row says which).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -61,8 +60,7 @@ def run(args: argparse.Namespace) -> int:
     scen = scenario.load(args.scenario)
     if not args.no_expectations:
         scen.require_expectations("sil")
-    cli = dict(config.parse_override(item) for item in args.overrides)
-    scen = dataclasses.replace(scen, overrides={**scen.overrides, **cli})
+    scen = scen.with_sets(args.overrides)
     axes = [grid.parse_axis(item) for item in args.grid] or list(scen.sweep_axes)
     if not axes:
         raise ConfigError("--grid", "(none)", "", f"scenario {scen.name} has no [sweep.grid]: "

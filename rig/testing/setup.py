@@ -3,7 +3,6 @@ no other test uses, as ``--set`` items for processes and as a validated dict."""
 
 from __future__ import annotations
 
-import dataclasses
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,9 +55,7 @@ class HilConfig:
         """A scenario by path, or by name from the folder's scenarios/ first, then as ``hil``
         finds it (rig.scenario.find); ``sets`` win over its [config], as with ``hil sim``."""
         own = self.folder / "scenarios" / f"{name_or_path}.toml"
-        scen = scenario.load(str(own if own.is_file() else name_or_path))
-        cli = dict(config.parse_override(item) for item in sets)
-        return dataclasses.replace(scen, overrides={**scen.overrides, **cli})
+        return scenario.load(str(own if own.is_file() else name_or_path)).with_sets(sets)
 
 
 @dataclass
