@@ -7,9 +7,12 @@
 G* = G_θ*·M*, G_θ* = w*²/(s² + w*²), M* = 1/(1 + μ*s)², discretised exactly (ZOH of u, matrix
 exponential) in the physical state x = [θm, θ̇m, θt, θ̇t], so the state stays meaningful across a
 retune. The delayed output is read from the stored history of the undelayed model, y_d[k] = y0[k−d],
-d = round(τ*/Ts) (§7 notes i, iv). F = (b2 s² + b1 s + 1)/(Tf s + 1)² with F(0) = 1 and
-F(±jw*) = e^(±jw*·d·Ts) (c = e^(jwτ)(1 + jTf w)², b2 = (1 − Re c)/w², b1 = Im c/w), discretised by
-Tustin prewarped at w*, so the discrete loop cancels the model poles e^(±jw*Ts) exactly.
+d = round(τ*/Ts) (§7 notes i, iv). F = (b2 s² + b1 s + 1)/((Tf s + 1)²(s/p + 1)) with F(0) = 1
+and F(±jw*) = e^(±jw*·d·Ts) (c = e^(jwτ)(1 + jTf w)²(1 + jw/p), b2 = (1 − Re c)/w², b1 = Im c/w),
+discretised by Tustin prewarped at w*, so the discrete loop cancels the model poles e^(±jw*Ts)
+exactly. F is MATH.md's biproper one (no pole p) unless the gauge noise it would pass to u
+exceeds the budget of :class:`controller.noise.NoiseBudget`: then each (re)design gives it the
+roll-off pole p that meets it, from the gauge noise estimated so far (:class:`GaugeNoise`).
 
 Retunes are applied at the start of the next sample and are bumpless (§7 note ii): F is re-run over
 the stored e history recomputed with the new d and k̂, and the jump in the D^α input Kd·ŷ is added
@@ -28,6 +31,7 @@ import numpy as np
 from scipy import linalg, signal
 
 from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
+from controller.noise import GaugeNoise, NoiseBudget
 from controller.tuning import TuningRule
 
 PREDICTORS = ("filtered", "plain")
@@ -70,18 +74,23 @@ def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]
     )
 
 
-def filter_f_continuous(omega_rad_s: float, tau_s: float, tf_s: float) -> tuple[float, float]:
-    """(b2, b1) of F = (b2 s² + b1 s + 1)/(Tf s + 1)² with F(jw) = e^(jwτ)."""
+def filter_f_continuous(omega_rad_s: float, tau_s: float, tf_s: float,
+                        rolloff_rad_s: float = 0.0) -> tuple[float, float]:
+    """(b2, b1) of F = (b2 s² + b1 s + 1)/((Tf s + 1)²(s/p + 1)) with F(jw) = e^(jwτ); p =
+    ``rolloff_rad_s`` [rad/s], 0 = no roll-off pole."""
     c = complex(math.cos(omega_rad_s * tau_s), math.sin(omega_rad_s * tau_s))
     c *= complex(1.0, tf_s * omega_rad_s) ** 2
+    if rolloff_rad_s > 0.0:
+        c *= complex(1.0, omega_rad_s / rolloff_rad_s)
     return (1.0 - c.real) / omega_rad_s**2, c.imag / omega_rad_s
 
 
 def filter_f_discrete(
-    omega_rad_s: float, tau_s: float, tf_s: float, ts_s: float
+    omega_rad_s: float, tau_s: float, tf_s: float, ts_s: float, rolloff_rad_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(b, a) in z⁻¹ of F by Tustin prewarped at w, so F_d(e^(jwTs)) = e^(jwτ), F_d(1) = 1."""
-    b2, b1 = filter_f_continuous(omega_rad_s, tau_s, tf_s)
+    """(b, a) in z⁻¹ of F by Tustin prewarped at w, so F_d(e^(jwTs)) = e^(jwτ), F_d(1) = 1;
+    third order with the roll-off pole p = ``rolloff_rad_s`` > 0 [rad/s], else second order."""
+    b2, b1 = filter_f_continuous(omega_rad_s, tau_s, tf_s, rolloff_rad_s)
     kk = omega_rad_s / math.tan(0.5 * omega_rad_s * ts_s)
     dm = np.array([1.0, -1.0])  # 1 − z⁻¹
     dp = np.array([1.0, 1.0])  # 1 + z⁻¹
@@ -89,6 +98,9 @@ def filter_f_discrete(
            + np.convolve(dp, dp))
     den1 = tf_s * kk * dm + dp
     den = np.convolve(den1, den1)
+    if rolloff_rad_s > 0.0:
+        num = np.convolve(num, dp)
+        den = np.convolve(den, kk / rolloff_rad_s * dm + dp)
     return num / den[0], den / den[0]
 
 
@@ -96,8 +108,9 @@ class SmithPredictor:
     """Smith predictor + Kd·D^α; ``step(r, theta_m, gauge) -> theta_m_ref`` per tick [rad]."""
 
     __slots__ = (
-        "ts_s", "predictor", "filter_tf_s", "fractional", "max_delay_s", "params",
-        "_ad", "_d", "_inv_k", "_kd", "_fb", "_fs1", "_fs2", "_dalpha",
+        "ts_s", "predictor", "filter_tf_s", "filter_rolloff_rad_s", "fractional", "max_delay_s",
+        "params", "noise_budget", "gauge_noise", "_ad", "_d", "_inv_k", "_kd", "_fb", "_fs1",
+        "_fs2", "_fs3", "_dalpha",
         "_x0", "_x1", "_x2", "_x3", "_y0h", "_th", "_gh", "_i", "_n", "_ne", "_pending",
         "_started", "y_meas", "y_hat", "prediction_error", "u",
     )
@@ -115,9 +128,11 @@ class SmithPredictor:
         alpha: float,
         fractional: FractionalSettings,
         max_delay_s: float,
+        noise_budget: NoiseBudget | None = None,
     ) -> None:
         """Ts [s]; predictor "filtered" | "plain"; Tf [s]; initial model and gains (see
-        :class:`ModelParams`); D^α band limits; max_delay_s [s] sizes the history (τ* ≤ it)."""
+        :class:`ModelParams`); D^α band limits; max_delay_s [s] sizes the history (τ* ≤ it);
+        noise_budget: F's roll-off for the gauge noise (None: F stays biproper)."""
         if predictor not in PREDICTORS:
             raise ValueError(f"smith: predictor = {predictor!r}: must be one of {PREDICTORS}")
         if not ts_s > 0.0:
@@ -129,6 +144,10 @@ class SmithPredictor:
         self.ts_s = float(ts_s)
         self.predictor = predictor
         self.filter_tf_s = float(filter_tf_s)
+        self.filter_rolloff_rad_s = 0.0  # F's roll-off pole in use [rad/s] (0: none)
+        self.noise_budget = noise_budget
+        self.gauge_noise = None if noise_budget is None else GaugeNoise(ts_s,
+                                                                        noise_budget.average_s)
         self.fractional = fractional
         self.max_delay_s = float(max_delay_s)
         self._ne = int(math.ceil(F_HISTORY_TC * filter_tf_s / ts_s))
@@ -138,7 +157,7 @@ class SmithPredictor:
         self.params = p
         self._dalpha = FractionalDerivative.from_settings(alpha, ts_s, fractional)
         self._set_model(p)
-        self._fs1 = self._fs2 = 0.0
+        self._fs1 = self._fs2 = self._fs3 = 0.0
         self._pending: ModelParams | None = None
         self._started = False
         self.y_meas = self.y_hat = self.prediction_error = self.u = math.nan
@@ -165,6 +184,7 @@ class SmithPredictor:
             alpha=alpha,
             fractional=FractionalSettings.from_config(cfg),
             max_delay_s=float(max_delay),
+            noise_budget=NoiseBudget.from_config(cfg),
         )
 
     # ---------------------------------------------------------------- configuration
@@ -198,11 +218,20 @@ class SmithPredictor:
         self._inv_k = 1.0 / p.k_nm_per_rad
         self._kd = p.kd
         if self.predictor == "filtered":
+            self.filter_rolloff_rad_s = self._rolloff(p)
             b, a = filter_f_discrete(p.omega_rad_s, self._d * self.ts_s, self.filter_tf_s,
-                                     self.ts_s)
-            self._fb = (float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
+                                     self.ts_s, self.filter_rolloff_rad_s)
+            b, a = np.pad(b, (0, 4 - len(b))), np.pad(a, (0, 4 - len(a)))
+            self._fb = tuple(float(x) for x in (*b, *a[1:]))
         else:
-            self._fb = (1.0, 0.0, 0.0, 0.0, 0.0)
+            self._fb = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def _rolloff(self, p: ModelParams) -> float:
+        """F's roll-off pole [rad/s] for p and the gauge noise seen so far (0: none)."""
+        if self.noise_budget is None or self.gauge_noise is None:
+            return 0.0
+        return self.noise_budget.rolloff(self.gauge_noise.std_nm, self._dalpha, p.kd,
+                                         p.k_nm_per_rad, p.omega_rad_s, self._d * self.ts_s)
 
     def retune(
         self,
@@ -239,8 +268,9 @@ class SmithPredictor:
 
     def _f_rest(self, e: float) -> None:
         """F state at rest for a constant input e (output e, since F(1) = 1)."""
-        b0, b1, b2, a1, a2 = self._fb
-        self._fs2 = b2 * e - a2 * e
+        b0, b1, b2, b3, a1, a2, a3 = self._fb
+        self._fs3 = b3 * e - a3 * e
+        self._fs2 = b2 * e - a2 * e + self._fs3
         self._fs1 = b1 * e - a1 * e + self._fs2
 
     def step(self, r_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
@@ -249,6 +279,8 @@ class SmithPredictor:
             self.reset(theta_m_rad, gauge_nm)
         if self._pending is not None:
             self._apply_retune(theta_m_rad, gauge_nm)
+        if self.gauge_noise is not None:
+            self.gauge_noise.update(gauge_nm)
         n = self._n
         i = self._i
         y_meas = theta_m_rad - gauge_nm * self._inv_k
@@ -257,10 +289,11 @@ class SmithPredictor:
         self._th[i] = theta_m_rad
         self._gh[i] = gauge_nm
         e = y_meas - self._y0h[i - self._d]  # negative index wraps: ring buffer
-        b0, b1, b2, a1, a2 = self._fb
+        b0, b1, b2, b3, a1, a2, a3 = self._fb
         f = b0 * e + self._fs1
         self._fs1 = b1 * e - a1 * f + self._fs2
-        self._fs2 = b2 * e - a2 * f
+        self._fs2 = b2 * e - a2 * f + self._fs3
+        self._fs3 = b3 * e - a3 * f
         y_hat = y0 + f
         u = r_rad - self._dalpha.update(self._kd * y_hat)
         self._advance(u)
@@ -276,6 +309,8 @@ class SmithPredictor:
         with the held output, so its history stays aligned with the plant's ticks; F and D^α
         keep their memory. Returns the held θm* [rad]."""
         n, i = self._n, self._i
+        if self.gauge_noise is not None:
+            self.gauge_noise.gap()
         self._y0h[i] = self._x2
         self._th[i] = self._th[i - 1]
         self._gh[i] = self._gh[i - 1]
@@ -326,9 +361,9 @@ class SmithPredictor:
         gh = np.asarray(self._gh)[idx]
         y0 = np.asarray(self._y0h)[(idx - d) % n]
         e = th - gh * self._inv_k - y0
-        b0, b1, b2, a1, a2 = self._fb
-        b = np.array([b0, b1, b2])
-        a = np.array([1.0, a1, a2])
+        b0, b1, b2, b3, a1, a2, a3 = self._fb
+        b = np.array([b0, b1, b2, b3])
+        a = np.array([1.0, a1, a2, a3])
         zi = signal.lfilter_zi(b, a) * e[0]
         _, zf = signal.lfilter(b, a, e, zi=zi)
-        self._fs1, self._fs2 = float(zf[0]), float(zf[1])
+        self._fs1, self._fs2, self._fs3 = float(zf[0]), float(zf[1]), float(zf[2])

@@ -1,9 +1,9 @@
 """Prediction-error detector of the adaptive supervisor (MATH.md §7, §9.5 pitfall 5).
 
-e = y_meas − G*e^(−τ*s)u of the predictor [rad] is notched at w* and high-passed to remove −χ/k̂
-(:class:`ErrorFilter`); its mean square over ``error_window_s`` [rad²] against
-``error_threshold_rad``² says the plant has changed (:class:`ErrorDetector`). Times [s],
-frequencies [rad/s], ticks of Ts.
+e = y_meas − G*e^(−τ*s)u of the predictor [rad] is notched at w*, low-passed to remove the gauge
+noise and high-passed to remove −χ/k̂ (:class:`ErrorFilter`); its mean square over
+``error_window_s`` [rad²] against ``error_threshold_rad``² says the plant has changed
+(:class:`ErrorDetector`). Times [s], frequencies [rad/s], ticks of Ts.
 """
 
 from __future__ import annotations
@@ -19,26 +19,33 @@ def ewma_gain(time_constant_s: float, ts_s: float) -> float:
 
 
 class ErrorFilter:
-    """Mean square of the prediction error e [rad²] after a notch at w*, then a high-pass.
+    """Mean square of the prediction error e [rad²] after a notch at w*, a low-pass, then a
+    high-pass.
 
     The notch (zeros at e^(±jw*Ts), poles at ρe^(±jw*Ts), ρ = exp(−w*Ts/(2Q)), unit DC gain) removes
     the predictor model's own undamped mode: the filtered predictor makes it unobservable in ŷ
     (F(jw*)e^(−jw*τ*) = 1, MATH.md §7), so once excited (a change of w* mid-motion) it stays in e
-    forever without affecting the loop. The first-order high-pass then removes −χ/k̂.
+    forever without affecting the loop. A first-order low-pass then removes most of the gauge
+    noise: white, σ/k̂ rms in e (9 mrad at σ = 0.015 N·m, above the restart threshold), while a
+    changed plant shows at the link's frequencies; it passes a fraction √(a/(2 − a)) of the
+    noise's rms, a = 1 − exp(−ω_lp·Ts) (0.22 at 50 rad/s). The first-order high-pass then
+    removes −χ/k̂.
     """
 
-    __slots__ = ("_ts", "_q", "_b1", "_a1", "_a2", "_g", "_s1", "_s2", "_x", "_lp", "_ms",
-                 "_a_hp", "_a_ms")
+    __slots__ = ("_ts", "_q", "_b1", "_a1", "_a2", "_g", "_s1", "_s2", "_x", "_ln", "_lp",
+                 "_ms", "_a_ln", "_a_hp", "_a_ms")
 
     def __init__(self, ts_s: float, omega_rad_s: float, notch_q: float, highpass_s: float,
-                 window_s: float) -> None:
+                 window_s: float, lowpass_rad_s: float = 0.0) -> None:
         """Ts [s]; notch frequency w* [rad/s] and quality Q; high-pass and mean-square time
-        constants [s]."""
+        constants [s]; low-pass corner [rad/s] (0 = none)."""
         self._ts = ts_s
         self._q = notch_q
+        self._a_ln = ewma_gain(1.0 / lowpass_rad_s, ts_s) if lowpass_rad_s > 0.0 else 1.0
         self._a_hp = ewma_gain(highpass_s, ts_s)
         self._a_ms = ewma_gain(window_s, ts_s)
         self._x = math.nan
+        self._ln = math.nan
         self._lp = math.nan
         self._ms = 0.0
         self._s1 = self._s2 = 0.0
@@ -66,7 +73,7 @@ class ErrorFilter:
     def update(self, e: float) -> float:
         """Feed one e [rad]; return the mean square [rad²]."""
         if self._x != self._x:
-            self._x = self._lp = e
+            self._x = self._ln = self._lp = e
             self._rest(e)
             return self._ms
         self._x = e
@@ -74,8 +81,9 @@ class ErrorFilter:
         y = g * e + self._s1
         self._s1 = g * self._b1 * e - self._a1 * y + self._s2
         self._s2 = g * e - self._a2 * y
-        self._lp += self._a_hp * (y - self._lp)
-        hp = y - self._lp
+        self._ln += self._a_ln * (y - self._ln)
+        self._lp += self._a_hp * (self._ln - self._lp)
+        hp = self._ln - self._lp
         self._ms += self._a_ms * (hp * hp - self._ms)
         return self._ms
 
@@ -103,7 +111,8 @@ class ErrorDetector:
                     enabled: bool) -> ErrorDetector:
         """The detector of hil.toml [supervisor] at Ts [s], notched at w* [rad/s]."""
         error_filter = ErrorFilter(ts_s, omega_rad_s, policy.error_notch_q,
-                                   policy.error_highpass_s, policy.error_window_s)
+                                   policy.error_highpass_s, policy.error_window_s,
+                                   policy.error_lowpass_rad_s)
         return cls(error_filter, policy.error_threshold_rad,
                    round(policy.error_holdoff_s / ts_s), enabled)
 

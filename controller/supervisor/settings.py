@@ -37,6 +37,7 @@ class RestartPolicy:
     restart_on_error: bool
     error_notch_q: float
     error_highpass_s: float
+    error_lowpass_rad_s: float
     error_window_s: float
     error_threshold_rad: float
     error_holdoff_s: float

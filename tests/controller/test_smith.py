@@ -82,15 +82,22 @@ def test_model_is_the_exact_zoh_discretisation() -> None:
     assert np.allclose(mine, expect, rtol=1e-10, atol=1e-14)
 
 
-def test_filter_f_has_unit_dc_gain_and_cancels_the_delay_at_w() -> None:
-    b2, b1 = filter_f_continuous(W, TAU, TF)
+@pytest.mark.parametrize("rolloff", [0.0, 100.0])
+def test_filter_f_has_unit_dc_gain_and_cancels_the_delay_at_w(rolloff: float) -> None:
+    b2, b1 = filter_f_continuous(W, TAU, TF, rolloff)
     jw = 1j * W
-    assert (b2 * jw**2 + b1 * jw + 1) / (TF * jw + 1) ** 2 == pytest.approx(cmath.exp(jw * TAU))
-    b, a = filter_f_discrete(W, TAU, TF, TS)
+    pole = jw / rolloff + 1 if rolloff else 1.0
+    f = (b2 * jw**2 + b1 * jw + 1) / ((TF * jw + 1) ** 2 * pole)
+    assert f == pytest.approx(cmath.exp(jw * TAU))
+    b, a = filter_f_discrete(W, TAU, TF, TS, rolloff)
+    assert len(b) == len(a) == (4 if rolloff else 3)
     z = cmath.exp(1j * W * TS)
     fz = np.polyval(b[::-1], 1 / z) / np.polyval(a[::-1], 1 / z)
-    assert fz == pytest.approx(cmath.exp(jw * TAU), abs=1e-12)
-    assert b.sum() / a.sum() == pytest.approx(1.0, abs=1e-12)
+    tol = 1e-10 if rolloff else 1e-12  # the third order's coefficients reach kk³ ≈ 1e9
+    assert fz == pytest.approx(cmath.exp(jw * TAU), abs=tol)
+    assert b.sum() / a.sum() == pytest.approx(1.0, abs=tol)
+    if rolloff:  # strictly proper: no gain at Nyquist (z = −1)
+        assert abs(np.polyval(b[::-1], -1.0)) < 1e-12
 
 
 @pytest.mark.parametrize("predictor", ["filtered", "plain"])

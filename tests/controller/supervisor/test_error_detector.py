@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from controller.supervisor import ErrorDetector, ErrorFilter
 
@@ -63,3 +64,17 @@ def test_a_small_error_never_calls_for_a_restart() -> None:
     rng = np.random.default_rng(1)
     assert not any(det.update(1e-3 * float(x)) for x in rng.standard_normal(5000))
     assert 0.0 < det.rms < 0.01
+
+
+def test_the_low_pass_keeps_the_gauge_noise_below_the_threshold() -> None:
+    """σ/k̂ = 9 mrad of white noise (σ = 0.015 N·m) is above the 6 mrad threshold: the 50 rad/s
+    low-pass leaves √(a/(2 − a)) = 0.22 of it, and passes a change at the link's frequencies."""
+    noise = 0.009 * np.random.default_rng(7).standard_normal(round(10.0 / TS))
+    plain, low = ErrorFilter(TS, 11.52, 5.0, 1.0, 0.3), ErrorFilter(TS, 11.52, 5.0, 1.0, 0.3, 50.0)
+    rms = [math.sqrt(np.mean([f.update(x) for x in noise][round(2.0 / TS):])) for f in (plain, low)]
+    a = 1.0 - math.exp(-50.0 * TS)
+    assert rms[0] > 0.006 and rms[1] == pytest.approx(0.009 * math.sqrt(a / (2.0 - a)), rel=0.1)
+    t = np.arange(round(10.0 / TS)) * TS
+    low = ErrorFilter(TS, 11.52, 5.0, 1.0, 0.3, 50.0)
+    ms = [low.update(0.05 * math.sin(9.11 * x)) for x in t]  # the plant at 9.11, the model 11.52
+    assert math.sqrt(ms[-1]) > 0.02
