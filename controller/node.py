@@ -25,6 +25,7 @@ import can
 from controller.commander import DriveCommander, SetPointLimiter
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
+from controller.gaps import TickGaps
 from protocol.bus import OwnEchoFilter
 from protocol.frames import (
     NODE_STATES,
@@ -39,8 +40,6 @@ OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
 RUNNING = NODE_STATES["RUNNING"]
 SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
-MAX_COAST_TICKS = 2500  # a longer gap (5 s) is a restart of the rig, not missing samples
-MAX_FILL_TICKS = 50  # gaps up to this (0.1 s) are filled with interpolated sensors, longer coasted
 REFERENCE = "reference"  # the event of the operator's reference taking over (take_over_reference)
 
 
@@ -95,9 +94,7 @@ class ControllerNode:
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
         self._r_hold: float | None = None
-        self._last_tick: int | None = None
-        self.coasted = self.filled = 0
-        self._last_sample = (0.0, 0.0)
+        self.gaps = TickGaps(core)
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
         self.steps = self.stale_sends = self.dropped_at_start = 0
@@ -134,7 +131,7 @@ class ControllerNode:
     def snapshot(self) -> dict[str, Any]:
         return {"steps": self.steps, "dropped_at_start": self.dropped_at_start,
                 "stale_sends": self.stale_sends, "saturated": self.limiter.saturated,
-                "coasted_ticks": self.coasted, "filled_ticks": self.filled,
+                "coasted_ticks": self.gaps.coasted, "filled_ticks": self.gaps.filled,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
                 "telemetry": self.core.telemetry(), "lock_events": self.core.lock_events,
@@ -166,16 +163,8 @@ class ControllerNode:
         (short gaps) or coasted first, so the model and the estimators stay on the plant's time
         axis."""
         r = self._reference(theta_m)
-        if self._last_tick is not None:
-            gap = (tick - self._last_tick - 1) % TICK_STAMP_MODULO
-            if gap >= TICK_STAMP_MODULO - 8:
-                return  # an old pair arriving late: already coasted over
-            if 0 < gap <= MAX_FILL_TICKS:
-                self._fill(gap, r, theta_m, gauge)
-            elif 0 < gap <= MAX_COAST_TICKS:
-                self.core.coast(gap)
-                self.coasted += gap
-        self._last_tick, self._last_sample = tick, (theta_m, gauge)
+        if not self.gaps.before_step(tick, r, theta_m, gauge):
+            return  # an old pair arriving late: already coasted over
         start = time.perf_counter_ns()
         u = self.core.step(r, theta_m, gauge)
         step_us = (time.perf_counter_ns() - start) / 1e3
@@ -207,15 +196,6 @@ class ControllerNode:
                 self.record_event(self.core.supervisor.tick, REFERENCE)
         return r
 
-    def _fill(self, gap: int, r: float, theta_m: float, gauge: float) -> None:
-        """``gap`` ticks before this one never came: fill them with sensors interpolated between
-        the last pair and this one (controller.core.fill)."""
-        theta_0, gauge_0 = self._last_sample
-        for i in range(1, gap + 1):
-            w = i / (gap + 1)
-            self.core.fill(r, theta_0 + w * (theta_m - theta_0), gauge_0 + w * (gauge - gauge_0))
-        self.filled += gap
-
     def _keep_alive(self, now: float, idle: bool) -> None:
         """Heartbeat; and the held output while the sensors are stale, which they are only when
         no sensor frame waits to be read (``idle``): after a stall of this process, the sensors
@@ -227,7 +207,7 @@ class ControllerNode:
             if held == held:
                 self.stale_sends += 1
                 self._holds_since_step += 1
-                self._send(held, now, self._last_tick + self._holds_since_step)
+                self._send(held, now, self.gaps.last_tick + self._holds_since_step)
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat = now
             self.bus.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,

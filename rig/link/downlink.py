@@ -6,7 +6,9 @@ the return delay that tick's SYNC had (``link.release_from = "stamp"``), unless 
 than ``link.stamp_max_age_s``; any other frame (a heartbeat) rides with the last command. Once the
 rig clock is known, every frame leaves ``link.playout_lead_s`` before it is due (a FIFO: one that
 did not would hold back the commands after it) and a DRIVE_CMD is restamped with the tick it is
-due at, so the drive holds it until then (emulator.drive.SetPointQueue).
+due at, so the drive holds it until then (emulator.drive.SetPointQueue). The timing rules are
+rig.link.playout's, which SIL shares; a frame's draws of loss and jitter are keyed by its id and
+the tick it answers (any other frame: the last command's).
 """
 
 from __future__ import annotations
@@ -23,13 +25,11 @@ import can
 from protocol.frames import TICK_STAMP_MODULO, restamp, tick_stamp
 from protocol.link import SequenceTracker, decode_batch
 from protocol.timing import TS_S
-from rig.link.delayline import DelayLine
+from rig.link.delayline import DelayLine, FrameKey
 from rig.link.listeners import UpLink
+from rig.link.playout import command_start
 from rig.link.rigclock import TickClock
 from rig.link.stats import RecentSamples
-
-RELEASE_AFTER_DEADLINE_S = 0.0002  # a stamped command lands this long after its tick's deadline:
-# the drive takes it at the next tick, with most of a tick to spare for a late release [s]
 
 
 class DownLink:
@@ -48,6 +48,7 @@ class DownLink:
         self.answer_lag_s = RecentSamples()  # command arrival - when it was due to start
         self.round_trip_s = RecentSamples()  # due tick - answered tick
         self._last_stamped_start = -math.inf
+        self._last_tick: int | None = None  # the tick the last DRIVE_CMD answered (full count)
 
     def on_sample(self, sample: Any) -> None:
         """One ``can/down`` sample: back in sequence, its frames queued (Zenoh's thread)."""
@@ -80,7 +81,9 @@ class DownLink:
         clock_known = self.rig_clock.tick_at(now) is not None
         lead = self.lead_s if clock_known else 0.0
         for frame in frames:
-            due = self.forward.push(now, frame, start=self._start(frame, now), lead=lead)
+            stamp = tick_stamp(frame)
+            key = self._key(frame, stamp)
+            due = self.forward.push(now, frame, start=self._start(stamp, now), lead=lead, key=key)
             if due is not None and clock_known:
                 self._restamp(frame, due)
         self.counts["down_frames"] += len(frames)
@@ -94,14 +97,21 @@ class DownLink:
             self.round_trip_s.append(((due_tick - answered) % TICK_STAMP_MODULO) * TS_S)
             self.counts["restamped"] += 1
 
-    def _start(self, frame: can.Message, now: float) -> float:
-        """When ``frame``'s forward delay starts (``now`` at the latest): a DRIVE_CMD's at the
-        deadline of the tick it answers plus that SYNC's return delay plus
-        RELEASE_AFTER_DEADLINE_S, when that tick is recent; any other frame at the last
-        command's, so it does not hold back the commands after it. Else at its arrival."""
+    def _key(self, frame: can.Message, stamp: int | None) -> FrameKey | None:
+        """The key of ``frame``'s draws: (id, the tick it answers) for a DRIVE_CMD, (id, the
+        last command's) for any other; None before the first command."""
+        if stamp is not None:
+            self._last_tick = self.rig_clock.full_tick(stamp)
+        return None if self._last_tick is None else (frame.arbitration_id, self._last_tick)
+
+    def _start(self, stamp: int | None, now: float) -> float:
+        """When the forward delay of a frame stamped ``stamp`` (None: not a DRIVE_CMD) starts
+        (``now`` at the latest): a DRIVE_CMD's at the deadline of the tick it answers plus that
+        SYNC's return delay plus RELEASE_AFTER_DEADLINE_S (rig.link.playout.command_start), when
+        that tick is recent; any other frame at the last command's, so it does not hold back the
+        commands after it. Else at its arrival."""
         if not self.stamped:
             return now
-        stamp = tick_stamp(frame)
         if stamp is None:
             recent = now - self._last_stamped_start <= self.rig_clock.max_age_s
             return self._last_stamped_start if recent else now
@@ -109,7 +119,7 @@ class DownLink:
         if deadline is None:
             self.counts["timed_from_arrival"] += 1
             return now
-        start = min(deadline + self.uplink.held_s(stamp) + RELEASE_AFTER_DEADLINE_S, now)
+        start = command_start(deadline, self.uplink.held_s(stamp), now)
         self._last_stamped_start = start
         self.answer_lag_s.append(now - start)
         self.counts["timed_from_stamp"] += 1

@@ -25,11 +25,12 @@ from rig.link.delayline import DelayLine
 
 @dataclass
 class LinkFaults:
-    """What link faults change: the forward (can/down -> rig bus) and return lines, and the
-    frames still to corrupt per frame id; ``log`` tells each change."""
+    """What link faults change: the forward (can/down -> rig bus) and return lines (of CAN
+    frames in the gateway, of plain numbers in SIL), and the frames still to corrupt per frame
+    id; ``log`` tells each change."""
 
-    forward: DelayLine[can.Message]
-    back: DelayLine[can.Message]
+    forward: DelayLine[Any]
+    back: DelayLine[Any]
     log: Callable[[str], None]
     corrupt: Counter[int] = field(default_factory=Counter)
 

@@ -29,7 +29,7 @@ from protocol.frames import NODE_STATES, FrameEncoder
 from protocol.link import LinkKeys, encode_batch
 from protocol.sessions import direct_callback
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
-from rig.link.delayline import DelayLine
+from rig.link.delayline import DelayLine, link_lines
 from rig.link.downlink import DownLink
 from rig.link.echo import EchoTracker
 from rig.link.faults import FaultRequests, LinkFaults
@@ -75,10 +75,9 @@ class Gateway:
         self.cfg, self.bus, self.session = cfg, bus, session
         self.log, self.on_second = log, on_second
         self.keys = LinkKeys(cfg["rig"]["name"])
-        self.forward: DelayLine[can.Message] = DelayLine(
-            link["forward_delay_s"], link["jitter_s"], link["loss"], link["seed"])
-        self.back: DelayLine[can.Message] = DelayLine(
-            link["return_delay_s"], link["jitter_s"], link["loss"], link["seed"] + 1)
+        self.forward: DelayLine[can.Message]
+        self.back: DelayLine[can.Message]
+        self.forward, self.back = link_lines(link)
         self.spin_s = cfg["gateway"]["spin_s"]
         self.rig_clock = TickClock(TS_S, link["stamp_max_age_s"])
         self.counts: Counter[str] = Counter()
@@ -87,7 +86,7 @@ class Gateway:
         self.up_put_s = RecentSamples()
         self._lock = threading.Lock()
         self._waker = Waker()
-        self.uplink = UpLink(self.back, self._lock)
+        self.uplink = UpLink(self.back, self._lock, self.rig_clock)
         self.downlink = DownLink(link, self.forward, self.rig_clock, self.uplink, self._lock,
                                  self.counts, self._waker.wake)
         self.link_faults = LinkFaults(self.forward, self.back, log)
@@ -280,7 +279,9 @@ class Gateway:
             self.counts["bus_send_errors"] += 1
         if up:
             with self._lock:
-                self.back.push(time.perf_counter(), frame)
+                tick = self.rig_clock.newest
+                self.back.push(time.perf_counter(), frame,
+                               key=None if tick is None else (frame.arbitration_id, tick))
 
     # -- figures ----------------------------------------------------------------------------------
 

@@ -6,23 +6,24 @@ a ``can.Notifier``.
 and hands the rest to its sinks: the bus log (rig.records.buslog), :class:`UpLink` (queues the
 frame on the return line for ``can/up``) and :class:`RigClockListener` (learns the rig clock's
 phase from the SYNCs). Each frame is held from the moment the bus received it (its timestamp,
-when plausible), not from when the gateway got round to it.
+when plausible), not from when the gateway got round to it, and keyed for its draws of loss and
+jitter (rig.link.delayline) by its id and its tick: a SYNC's own, any other frame's the newest
+SYNC's (the emulator sends a tick's frames after its SYNC).
 """
 
 from __future__ import annotations
 
-import math
 import threading
 import time
-from array import array
 from collections import Counter
 from collections.abc import Callable, Sequence
 
 import can
 
-from protocol.frames import TICK_STAMP_MODULO, Layout, message, tick_stamp
+from protocol.frames import Layout, message
 from rig.link.delayline import DelayLine
 from rig.link.echo import EchoTracker
+from rig.link.playout import SyncHolds
 from rig.link.rigclock import TickClock
 
 MAX_QUEUED_S = 0.5  # a receive timestamp older than this is not believed [s]
@@ -35,6 +36,13 @@ def arrival_of(frame: can.Message) -> float:
     now = time.perf_counter()
     queued_s = time.time() - frame.timestamp if frame.timestamp else 0.0
     return now - queued_s if 0.0 <= queued_s <= MAX_QUEUED_S else now
+
+
+def sync_tick(frame: can.Message) -> int | None:
+    """The tick (full count) of a SYNC frame; None for any other frame (or a wrong length)."""
+    if frame.arbitration_id != SYNC.message.frame_id or frame.dlc != SYNC.message.length:
+        return None
+    return int(SYNC.decode(bytes(frame.data))["Tick"])
 
 
 class RigBusInput(can.Listener):
@@ -60,26 +68,29 @@ class RigBusInput(can.Listener):
 
 
 class UpLink(can.Listener):
-    """Queues rig-bus frames on the return line (``back``) for ``can/up``, under ``lock``, and
-    keeps how long each SYNC was held on its way up (the return delay it had, jitter included)."""
+    """Queues rig-bus frames on the return line (``back``) for ``can/up``, under ``lock``, keyed
+    by their ticks on ``clock`` (none given: keyed by their push count), and keeps how long each
+    SYNC was held on its way up (the return delay it had, jitter included)."""
 
-    def __init__(self, back: DelayLine[can.Message], lock: threading.Lock) -> None:
-        self.back, self.lock = back, lock
-        self._held = array("d", [math.nan]) * TICK_STAMP_MODULO
+    def __init__(self, back: DelayLine[can.Message], lock: threading.Lock,
+                 clock: TickClock | None = None) -> None:
+        self.back, self.lock, self.clock = back, lock, clock
+        self.holds = SyncHolds()
 
     def on_message_received(self, msg: can.Message) -> None:
         arrival = arrival_of(msg)
-        stamp = tick_stamp(msg) if msg.arbitration_id == SYNC.message.frame_id else None
+        tick = sync_tick(msg)
         with self.lock:
-            release = self.back.push(arrival, msg)
-            if stamp is not None:
-                self._held[stamp] = math.nan if release is None else release - arrival
+            frame_tick = tick if tick is not None or self.clock is None else self.clock.newest
+            key = None if frame_tick is None else (msg.arbitration_id, frame_tick)
+            release = self.back.push(arrival, msg, key=key)
+            if tick is not None:
+                self.holds.record(tick, None if release is None else release - arrival)
 
     def held_s(self, stamp: int) -> float:
         """How long the SYNC whose low 16 bits are ``stamp`` was held on its way up [s]; the
         return delay when that is not known (not heard, or dropped)."""
-        held = self._held[stamp % TICK_STAMP_MODULO]
-        return self.back.delay if held != held else held
+        return self.holds.held_s(stamp, self.back.delay)
 
 
 class RigClockListener(can.Listener):
@@ -89,9 +100,9 @@ class RigClockListener(can.Listener):
         self.clock, self.lock = clock, lock
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id != SYNC.message.frame_id or msg.dlc != SYNC.message.length:
+        tick = sync_tick(msg)
+        if tick is None:
             return
-        tick = int(SYNC.decode(bytes(msg.data))["Tick"])
         arrival = arrival_of(msg)
         with self.lock:
             self.clock.heard(tick, arrival)

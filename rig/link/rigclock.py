@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import math
 
-from protocol.frames import TICK_STAMP_MODULO
+from protocol.frames import TICK_STAMP_MODULO, stamp_offset
+from rig.link.playout import tick_at
 
 PHASE_WINDOW_S = 5.0  # the phase is the minimum over the last one to two windows [s]
 RESTART_TICKS = 64  # a SYNC this many ticks behind the newest means the rig clock restarted
@@ -54,7 +55,13 @@ class TickClock:
         phase = self.phase_s
         if self.newest is None or phase == math.inf:
             return None
-        return math.ceil((t - phase) / self.ts_s - 1e-9)
+        return tick_at(t, phase, self.ts_s)
+
+    def full_tick(self, stamp: int) -> int:
+        """The tick (full count) nearest the newest heard whose low 16 bits are ``stamp``;
+        ``stamp`` itself before the first SYNC."""
+        newest = self.newest
+        return stamp if newest is None else newest + stamp_offset(stamp, newest)
 
     def deadline_of(self, stamp: int, now: float) -> float | None:
         """Local deadline [s] of the tick whose low 16 bits are ``stamp``, taken as the newest such

@@ -45,7 +45,8 @@ import numpy as np
 from controller.commander import THETA_REF, SetPointLimiter
 from controller.core import ControllerCore
 from controller.fitting import APPLIED, FAILED, FIT_EVENTS, TAKEN
-from controller.node import MAX_COAST_TICKS, MAX_FILL_TICKS, REFERENCE
+from controller.gaps import MAX_COAST_TICKS, MAX_FILL_TICKS
+from controller.node import REFERENCE
 from protocol.errors import InputError
 from protocol.frames import TICK_STAMP_MODULO, FrameChecker, Layout, message, stamp_offset
 from protocol.timing import TS_S

@@ -1,17 +1,22 @@
-"""Software-in-the-loop run (``hil sim``, DESIGN §1): the emulator's plant and sensors, the link's
-delay line and the controller core in one process, deterministic for a seed.
+"""Software-in-the-loop run (``hil sim``, DESIGN §1): the emulator's plant and sensors, the link
+and the controller core in one process, deterministic for a seed.
 
-Timing mirrors the bus: the sensors of tick k reach the controller after the return delay, its set
-point of tick k leaves at once and is due at the drive after the forward delay plus one tick (on
-the bus the gateway stamps a DRIVE_CMD due at the first tick after its delay has run out). The true
-round trip the controller sees is therefore (d_forward + d_return + 1)·Ts. As on the bus, the link
-releases each set point ``link.playout_lead_s`` before it is due and the drive holds it until then
+The link is the gateway's (rig.link.simlink): the sensors of tick k reach the controller after
+the return delay (and jitter, order kept) unless a frame of theirs is lost; the controller steps
+on each tick's sensors as they come, filling or coasting the ticks that never came first
+(controller.gaps, as the bus controller does), and its set point answering tick k is due at the
+drive at the first tick after k's deadline + the SYNC's return hold + the forward delay (and
+jitter) has run out, restamped as the gateway does. The true round trip the controller sees is
+therefore (d_forward + d_return + 1)·Ts without jitter. As on the bus, the link releases each set
+point ``link.playout_lead_s`` before it is due and the drive holds it until then
 (emulator.drive.SetPointQueue), so a host stall (``[sil]``) shorter than that lead changes
-nothing.
+nothing. The drive's Enable / FaultReset bits follow its own state at once (on the bus they
+come back in DRIVE_STATUS over the link).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,14 +26,15 @@ import numpy as np
 
 from controller.commander import SetPointLimiter
 from controller.core import ControllerCore
+from controller.gaps import TickGaps
 from emulator.drive import FAULT, Drive, SetPointQueue
 from emulator.faults import apply_plant_fault
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
 from protocol.errors import ScenarioError
-from protocol.faults import EVENTS
+from protocol.faults import EVENTS, GATEWAY
 from protocol.timing import TS_S
-from rig.link.delayline import DelayLine
+from rig.link.simlink import SimLink
 from rig.scenario import Event, Scenario
 from rig.under_test import build_core
 
@@ -40,7 +46,7 @@ RECORDED = (
 DERIVED = ("omega_truth", "k_truth", "mu_truth")
 COLUMNS = RECORDED + DERIVED
 SIL_EVENTS = ("payload", "delay", "return_delay", "gauge_offset", "gauge_drift", "gauge_noise",
-              "link_cut")
+              "link_cut", "jitter", "loss")
 
 
 @dataclass
@@ -58,6 +64,7 @@ class SimResult:
     core: ControllerCore | None = field(repr=False, default=None)  # the controller at the end
     cut_short: bool = False  # interrupted (Ctrl-C) before the scenario's end
     safety: dict[str, int] = field(default_factory=dict)  # envelope counts (DESIGN §3)
+    link: dict[str, float] = field(default_factory=dict)  # SimLink.summary, ticks filled, coasted
 
     @property
     def realtime_factor(self) -> float:
@@ -138,11 +145,8 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     rig = _Rig(cfg)
     core = build_core(cfg, inline_fit=inline_fit)
     limiter = SetPointLimiter.from_config(cfg, TS_S)
-    link = cfg["link"]
-    d_fwd, d_ret = round(link["forward_delay_s"] / TS_S), round(link["return_delay_s"] / TS_S)
-    forward: DelayLine[float] = DelayLine(d_fwd + 1)
-    lead = round(link["playout_lead_s"] / TS_S)
-    back: DelayLine[tuple[float, float]] = DelayLine(d_ret)
+    link = SimLink(cfg["link"])
+    gaps = TickGaps(core)
     stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)
     reference = [scenario.reference(k * TS_S) for k in range(n)]
@@ -150,7 +154,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     step_ns = np.zeros(n, dtype=np.int64)
     pending = sorted(scenario.events, key=lambda e: e.at_s)
     log: list[dict[str, Any]] = []
-    sensors = (0.0, 0.0)
+    sensors, u = (0.0, 0.0), math.nan
     clock = time.perf_counter_ns
     start = time.perf_counter()
     cut_short = False
@@ -161,31 +165,27 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                 break
             now = k * TS_S
             while pending and pending[0].at_s <= now + 1e-12:
-                log.append(_apply(pending.pop(0), k, rig, forward, back))
-            back.push(k, rig.sense())
-            arrived = back.pop_due(k)
+                log.append(_apply(pending.pop(0), k, rig, link))
+            link.up(k, *rig.sense())
             r = reference[k]
             t0 = clock()
-            if arrived:
-                sensors = arrived[-1]
-                u = core.step(r, *sensors)
-            else:
-                u = core.coast()
+            for tick, theta_m, gauge in link.arrived(k):
+                if gaps.before_step(tick, r, theta_m, gauge):
+                    sensors = (theta_m, gauge)
+                    u = limiter.limit(tick, core.step(r, theta_m, gauge))
+                    link.send(tick, u)
             step_ns[k] = clock() - t0
             if on_tick is not None:
                 on_tick(k, core)
-            u = limiter.limit(k, u)
-            forward.push(k, u, lead=lead)
             if not stalls.holds(k):
-                for due, set_point in forward.pop_released(k):
-                    due_tick = round(due)
+                for due_tick, set_point in link.released(k):
                     if rig.drive.plausible(due_tick, set_point, rig.plant.theta_m):
                         rig.set_points.push(k, due_tick, set_point)
             plant = rig.plant
             row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
                    plant.theta_t)
             applied = rig.advance(now, rig.set_points.take(k))
-            rows.append((*row, applied, *core.trace_row(), (forward.delay + back.delay) * TS_S,
+            rows.append((*row, applied, *core.trace_row(), link.nominal_round_trip_s,
                          plant.params.payload_kg, rig.drive.state))
             if progress and k % 5000 == 0:
                 progress(k / n)
@@ -196,7 +196,9 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                      step_ns[:len(rows)] / 1e3, wall, restarts=list(core.restart_events),
                      cfg=cfg, core=core, cut_short=cut_short,
                      safety={"saturated": limiter.saturated,
-                             "implausible": rig.drive.envelope.implausible})
+                             "implausible": rig.drive.envelope.implausible},
+                     link={**link.summary(), "filled_ticks": gaps.filled,
+                           "coasted_ticks": gaps.coasted})
 
 
 def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:
@@ -210,19 +212,12 @@ def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:
     return out
 
 
-def _apply(event: Event, k: int, rig: _Rig, forward: DelayLine, back: DelayLine) -> dict:
-    """Apply a scenario event at tick ``k``: a plant or sensor fault as the emulator does, a
-    delay jump or a cut on the SIL's delay lines (in ticks)."""
-    name = EVENTS[event.kind].name
-    if name == "delay":
-        forward.delay = round(event.value / TS_S) + 1
-    elif name == "return-delay":
-        back.delay = round(event.value / TS_S)
-    elif name == "link-cut":
-        forward.cut(k, round(event.value / TS_S))
-        back.cut(k, round(event.value / TS_S))
+def _apply(event: Event, k: int, rig: _Rig, link: SimLink) -> dict:
+    """Apply a scenario event at tick ``k``: a link fault as the gateway does, a plant or sensor
+    fault as the emulator does."""
+    kind = EVENTS[event.kind]
+    if kind.owner == GATEWAY:
+        link.apply(kind.name, event.value, k)
     else:
-        apply_plant_fault(rig.plant, rig.gauge, name, event.value)
+        apply_plant_fault(rig.plant, rig.gauge, kind.name, event.value)
     return {"at_s": k * TS_S, "kind": event.kind, "value": event.value}
-
-

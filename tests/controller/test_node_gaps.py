@@ -13,7 +13,7 @@ import can
 import numpy as np
 import pytest
 
-import controller.node as node_module
+import controller.gaps as gaps_module
 from controller.core import ControllerCore
 from controller.node import ControllerNode
 from emulator.plant import FlexibleLinkPlant, PlantParams
@@ -54,11 +54,11 @@ def run_node(channel: str, seconds: float, reference: Callable[[int], Callable[[
 
 
 def first_tau_lock(monkeypatch: pytest.MonkeyPatch, max_fill_ticks: int) -> tuple[float, int]:
-    monkeypatch.setattr(node_module, "MAX_FILL_TICKS", max_fill_ticks)
+    monkeypatch.setattr(gaps_module, "MAX_FILL_TICKS", max_fill_ticks)
     node = run_node("gaps", 3.0, lambda k: (lambda: 0.5) if k * TS >= 0.2 else (lambda: 0.0),
                     sensed=lambda k: k % GAP_EVERY >= GAP_TICKS or k < GAP_EVERY)
     lock = next(e for e in node.core.lock_events if e["kind"] == "tau")
-    return lock["value"], node.filled
+    return lock["value"], node.gaps.filled
 
 
 def test_filled_gaps_keep_tau_on_the_round_trip(monkeypatch) -> None:

@@ -30,7 +30,7 @@ def releases(line) -> list[tuple[float, int]]:
 
 
 def test_a_heartbeat_between_late_commands_does_not_hold_them_back() -> None:
-    from rig.link.downlink import RELEASE_AFTER_DEADLINE_S
+    from rig.link.playout import RELEASE_AFTER_DEADLINE_S
 
     gw, bus, delay = gateway_at_rest()
     try:

@@ -1,0 +1,64 @@
+"""SIL and HIL on a jittery, lossy link (10 ms jitter, 2 % loss in each direction): SIL models the
+link as the gateway applies it (rig.link.simlink), so one ``hil run`` of paper-nominal agrees with
+its ``hil sim`` within the suite's SIL/HIL tolerances (tests/hil/test_scenarios.py), and on the
+link's own figures: the round trip the gateway restamps (due tick - answered tick) and the share of
+ticks whose sensors the controller missed and filled.
+
+The supervisor's error threshold is raised to 0.01 rad (as for host stalls without a playout
+lead, tests/rig/runs/test_sil_stalls.py): at the default 0.006 rad the jitter's prediction-error
+spikes are taken for a plant change, in SIL and HIL alike, and the restart's provisional tuning
+makes the next move ring (~60 % overshoot), which is the controller's matter, not the link's.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from protocol.timing import TS_S
+from rig.runs.evaluate import evaluate_sil
+from rig.runs.sil import simulate
+from tests.hil.test_scenarios import (
+    AGREE_OMEGA_PCT,
+    AGREE_SETTLING_REL,
+    AGREE_SETTLING_S,
+    AGREE_TAU_PCT,
+    bus_sets,
+)
+
+LINK_SETS = ("link.jitter_s=0.01", "link.loss=0.02", "supervisor.error_threshold_rad=0.01")
+REPORTED = ("moves.overshoot_pct_max", "moves.settling_excess_s_max",
+            "moves.steady_state_error_rad_max", "omega.lock_error_pct", "tau.lock_error_pct")
+FILLED_REL = 0.25  # the filled share agrees to this (its binomial spread is ~4 % over a run)
+pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1),
+              pytest.mark.realtime("a host stall longer than the playout lead moves set points")]
+
+
+def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
+    run = hil_rig.run("paper-nominal", *bus_sets(hil_config), *LINK_SETS)
+    hil = run.body
+    scen = hil_config.scenario("paper-nominal", LINK_SETS)
+    result = simulate(scen.config(hil_config.cfg), scen)
+    sil = evaluate_sil(result, scen, mode="hil")
+    gateway = json.loads((run.folder / "gateway.json").read_text())
+    controller = json.loads((run.folder / "controller-1.json").read_text())
+    hil_filled = controller["filled_ticks"] / controller["steps"]
+    sil_filled = result.link["filled_ticks"] / len(result.trace["t_s"])
+    print(f"\nround trip p50/p99 [ms]: HIL {gateway['round_trip']['p50_us'] / 1e3:.0f}/"
+          f"{gateway['round_trip']['p99_us'] / 1e3:.0f}, SIL "
+          f"{result.link['round_trip_p50_s'] * 1e3:.0f}/{result.link['round_trip_p99_s'] * 1e3:.0f}"
+          f"; filled ticks HIL {hil_filled:.2%}, SIL {sil_filled:.2%}")
+    for q in ("p50", "p99"):
+        assert gateway["round_trip"][f"{q}_us"] * 1e-6 == pytest.approx(
+            result.link[f"round_trip_{q}_s"], abs=TS_S), q
+    assert hil_filled == pytest.approx(sil_filled, rel=FILLED_REL)
+    for est, tol in (("omega", AGREE_OMEGA_PCT), ("tau", AGREE_TAU_PCT)):
+        a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]
+        print(f"{est} first lock: SIL {a:.4f}, HIL {b:.4f}")
+        assert abs(b / a - 1) * 100 <= tol, (est, a, b)
+    for name, body in (("SIL", sil), ("HIL", hil)):
+        print(name, {k: body["summary"][k] for k in REPORTED})
+    s_sil = sil["summary"]["moves.settling_excess_s_max"]
+    s_hil = hil["summary"]["moves.settling_excess_s_max"]
+    assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), (s_sil, s_hil)
