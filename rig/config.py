@@ -87,6 +87,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "controller.external_wait_s": (float, (1.0, 3600.0)),
     "sil.stall_rate_hz": (float, (0.0, 500.0)),
     "sil.stall_mean_s": (float, (0.0, 1.0)),
+    "sil.first_tick": (int, NONNEG),
     "estimator.fit_runner": (str, ("process", "thread", "inline")),
     "estimator.cond_max": (float, POS),
     "estimator.onset_threshold_lsb": (float, (0.5, 1000.0)),

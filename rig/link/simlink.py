@@ -49,8 +49,10 @@ Sensors = tuple[int, float, float]
 class SimLink:
     """Both directions of the link of hil.toml ``[link]`` on SIL's ticks."""
 
-    def __init__(self, link_cfg: dict[str, Any], log: Callable[[str], None] = lambda _: None
-                 ) -> None:
+    def __init__(self, link_cfg: dict[str, Any], first_tick: int = 0,
+                 log: Callable[[str], None] = lambda _: None) -> None:
+        """``first_tick``: the rig tick of SIL's tick 0, which the frames' draws are keyed by
+        (``sil.first_tick``)."""
         self.forward: DelayLine[tuple[int, float]]
         self.back: DelayLine[Sensors]
         self.forward, self.back = link_lines(link_cfg)
@@ -58,6 +60,7 @@ class SimLink:
         self.faults = LinkFaults(self.forward, self.back, log)
         self.holds = SyncHolds()
         self.round_trips: Counter[int] = Counter()  # due tick - answered tick: set points
+        self.first_tick = first_tick
         self._last_start = -math.inf
 
     @property
@@ -68,18 +71,18 @@ class SimLink:
     def up(self, k: int, theta_m_rad: float, gauge_nm: float) -> None:
         """The rig bus's frames of tick ``k`` onto the return line (they arrive at its
         deadline), with that tick's sensors."""
-        now, back = k * TS_S, self.back
-        sync = back.due(now, key=(SYNC_ID, k))
+        now, back, tick = k * TS_S, self.back, self.first_tick + k
+        sync = back.due(now, key=(SYNC_ID, tick))
         self.holds.record(k, None if sync is None else sync - now)
-        if back.due(now, key=(ENCODER_ID, k)) is None:
-            back.due(now, key=(GAUGE_ID, k))
+        if back.due(now, key=(ENCODER_ID, tick)) is None:
+            back.due(now, key=(GAUGE_ID, tick))
         else:
-            back.push(now, (k, theta_m_rad, gauge_nm), key=(GAUGE_ID, k))
-        if k % STATUS_EVERY == 0:
-            back.due(now, key=(STATUS_ID, k))
-        if k % HEARTBEAT_EVERY == 0:
+            back.push(now, (k, theta_m_rad, gauge_nm), key=(GAUGE_ID, tick))
+        if tick % STATUS_EVERY == 0:
+            back.due(now, key=(STATUS_ID, tick))
+        if tick % HEARTBEAT_EVERY == 0:
             for beat in RIG_BEATS:
-                back.due(now, key=(beat, k))
+                back.due(now, key=(beat, tick))
 
     def arrived(self, k: int) -> list[Sensors]:
         """The sensors that reached the controller by tick ``k``'s deadline, oldest first."""
@@ -89,10 +92,11 @@ class SimLink:
         """A set point answering tick ``stamp`` onto the forward line (module docstring)."""
         start = command_start(stamp * TS_S, self.holds.held_s(stamp, self.back.delay))
         self._last_start = start
+        tick = self.first_tick + stamp
         self.forward.push(start, (stamp, theta_m_ref_rad), start=start, lead=self.lead_s,
-                          key=(DRIVE_CMD_ID, stamp))
-        if stamp % HEARTBEAT_EVERY == 0:
-            self.forward.due(start, start=start, key=(CONTROLLER_BEAT, stamp))
+                          key=(DRIVE_CMD_ID, tick))
+        if tick % HEARTBEAT_EVERY == 0:
+            self.forward.due(start, start=start, key=(CONTROLLER_BEAT, tick))
 
     def released(self, k: int) -> list[tuple[int, float]]:
         """(due tick, set point) of the set points reaching the drive by tick ``k``'s deadline,

@@ -145,7 +145,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     rig = _Rig(cfg)
     core = build_core(cfg, inline_fit=inline_fit)
     limiter = SetPointLimiter.from_config(cfg, TS_S)
-    link = SimLink(cfg["link"])
+    link = SimLink(cfg["link"], cfg["sil"]["first_tick"])
     gaps = TickGaps(core)
     stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)

@@ -1,8 +1,10 @@
 """SIL and HIL on a jittery, lossy link (10 ms jitter, 2 % loss in each direction): SIL models the
-link as the gateway applies it (rig.link.simlink), so one ``hil run`` of paper-nominal agrees with
-its ``hil sim`` within the suite's SIL/HIL tolerances (tests/hil/test_scenarios.py), and on the
-link's own figures: the round trip the gateway restamps (due tick - answered tick) and the share of
-ticks whose sensors the controller missed and filled.
+link as the gateway applies it (rig.link.simlink) and draws each frame's jitter and loss from the
+same seed and key (its CAN id and rig tick). Its tick 0 set to the rig tick the HIL run's scenario
+started at (``sil.first_tick``), SIL's frames get the draws the HIL run's got, and one ``hil run``
+of paper-nominal agrees with that ``hil sim`` within the suite's SIL/HIL tolerances
+(tests/hil/test_scenarios.py), and on the link's own figures: the round trip the gateway restamps
+(due tick - answered tick) and the share of ticks whose sensors the controller missed and filled.
 
 The supervisor's error threshold is raised to 0.01 rad (as for host stalls without a playout
 lead, tests/rig/runs/test_sil_stalls.py): at the default 0.006 rad the jitter's prediction-error
@@ -17,6 +19,7 @@ import json
 import pytest
 
 from protocol.timing import TS_S
+from rig.records import trace
 from rig.runs.evaluate import evaluate_sil
 from rig.runs.sil import simulate
 from tests.hil.test_scenarios import (
@@ -38,7 +41,9 @@ pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(rerun
 def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
     run = hil_rig.run("paper-nominal", *bus_sets(hil_config), *LINK_SETS)
     hil = run.body
-    scen = hil_config.scenario("paper-nominal", LINK_SETS)
+    ticks = trace.read(run.folder / "trace.csv")
+    first_tick = int(ticks["tick"][0]) - round(float(ticks["t_s"][0]) / TS_S)
+    scen = hil_config.scenario("paper-nominal", (*LINK_SETS, f"sil.first_tick={first_tick}"))
     result = simulate(scen.config(hil_config.cfg), scen)
     sil = evaluate_sil(result, scen, mode="hil")
     gateway = json.loads((run.folder / "gateway.json").read_text())
