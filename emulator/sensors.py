@@ -56,6 +56,12 @@ class GaugeAmplifier:
             return math.copysign(self.saturation_nm, value), True
         return value, False
 
+    def skip(self, reads: int) -> None:
+        """Pass over the noise of ``reads`` reads: an amplifier that has read once a tick since
+        an earlier tick 0."""
+        for _ in range(reads):
+            self._draw()
+
     def _draw(self) -> float:
         if self._next >= self._noise.size:
             self._noise = self._rng.standard_normal(4096)

@@ -109,6 +109,7 @@ class _Rig:
         self.plant.reset()
         self.encoder = Encoder.from_config(cfg)
         self.gauge = GaugeAmplifier.from_config(cfg)
+        self.gauge.skip(cfg["sil"]["first_tick"])  # its noise as the emulator's at that tick
         self.drive = Drive.from_config(cfg, TS_S)
         self.set_points: SetPointQueue[float] = SetPointQueue(
             round(cfg["timing"]["set_point_max_lead_s"] / TS_S))
