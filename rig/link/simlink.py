@@ -70,8 +70,13 @@ class SimLink:
 
     def up(self, k: int, theta_m_rad: float, gauge_nm: float) -> None:
         """The rig bus's frames of tick ``k`` onto the return line (they arrive at its
-        deadline), with that tick's sensors."""
+        deadline), with that tick's sensors. Without jitter or loss they are all due together:
+        one stands for them."""
         now, back, tick = k * TS_S, self.back, self.first_tick + k
+        if not (back.jitter or back.loss):
+            due = back.push(now, (k, theta_m_rad, gauge_nm))
+            self.holds.record(k, None if due is None else due - now)
+            return
         sync = back.due(now, key=(SYNC_ID, tick))
         self.holds.record(k, None if sync is None else sync - now)
         if back.due(now, key=(ENCODER_ID, tick)) is None:
@@ -95,7 +100,7 @@ class SimLink:
         tick = self.first_tick + stamp
         self.forward.push(start, (stamp, theta_m_ref_rad), start=start, lead=self.lead_s,
                           key=(DRIVE_CMD_ID, tick))
-        if tick % HEARTBEAT_EVERY == 0:
+        if tick % HEARTBEAT_EVERY == 0 and self.forward.jitter:  # else it holds nothing back
             self.forward.due(start, start=start, key=(CONTROLLER_BEAT, tick))
 
     def released(self, k: int) -> list[tuple[int, float]]:

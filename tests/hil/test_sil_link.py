@@ -33,7 +33,7 @@ from tests.hil.test_scenarios import (
 LINK_SETS = ("link.jitter_s=0.01", "link.loss=0.02", "supervisor.error_threshold_rad=0.01")
 REPORTED = ("moves.overshoot_pct_max", "moves.settling_excess_s_max",
             "moves.steady_state_error_rad_max", "omega.lock_error_pct", "tau.lock_error_pct")
-FILLED_REL = 0.25  # the filled share agrees to this (its binomial spread is ~4 % over a run)
+FILLED_REL = 0.1  # the same ticks are lost; the controller's life spans a little more than the run
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1),
               pytest.mark.realtime("a host stall longer than the playout lead moves set points")]
 
@@ -48,7 +48,7 @@ def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
     sil = evaluate_sil(result, scen, mode="hil")
     gateway = json.loads((run.folder / "gateway.json").read_text())
     controller = json.loads((run.folder / "controller-1.json").read_text())
-    hil_filled = controller["filled_ticks"] / controller["steps"]
+    hil_filled = controller["filled_ticks"] / (controller["steps"] + controller["filled_ticks"])
     sil_filled = result.link["filled_ticks"] / len(result.trace["t_s"])
     print(f"\nround trip p50/p99 [ms]: HIL {gateway['round_trip']['p50_us'] / 1e3:.0f}/"
           f"{gateway['round_trip']['p99_us'] / 1e3:.0f}, SIL "
