@@ -4,7 +4,7 @@ same seed and key (its CAN id and rig tick). Its tick 0 set to the rig tick the 
 started at (``sil.first_tick``), SIL's frames get the draws the HIL run's got, and one ``hil run``
 of paper-nominal agrees with that ``hil sim`` within the suite's SIL/HIL tolerances
 (tests/hil/test_scenarios.py), and on the link's own figures: the round trip the gateway restamps
-(due tick - answered tick) and the share of ticks whose sensors the controller missed and filled.
+(due tick - answered tick) and the share of the run's ticks whose sensors the controller missed.
 
 The supervisor's error threshold is raised to 0.01 rad (as for host stalls without a playout
 lead, tests/rig/runs/test_sil_stalls.py): at the default 0.006 rad the jitter's prediction-error
@@ -18,8 +18,9 @@ import json
 
 import pytest
 
+from protocol.frames import TICK_STAMP_MODULO
 from protocol.timing import TS_S
-from rig.records import trace
+from rig.records import tickcsv, trace
 from rig.runs.evaluate import evaluate_sil
 from rig.runs.sil import simulate
 from tests.hil.test_scenarios import (
@@ -32,8 +33,9 @@ from tests.hil.test_scenarios import (
 
 LINK_SETS = ("link.jitter_s=0.01", "link.loss=0.02", "supervisor.error_threshold_rad=0.01")
 REPORTED = ("moves.overshoot_pct_max", "moves.settling_excess_s_max",
-            "moves.steady_state_error_rad_max", "omega.lock_error_pct", "tau.lock_error_pct")
-FILLED_REL = 0.1  # the same ticks are lost; the controller's life spans a little more than the run
+            "moves.steady_state_error_rad_max", "moves.final_ripple_rad_max",
+            "omega.lock_error_pct", "tau.lock_error_pct")
+FILLED_REL = 0.05  # the same ticks' sensors are lost in both (the HIL bus may lose a few more)
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1),
               pytest.mark.realtime("a host stall longer than the playout lead moves set points")]
 
@@ -47,9 +49,10 @@ def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
     result = simulate(scen.config(hil_config.cfg), scen)
     sil = evaluate_sil(result, scen, mode="hil")
     gateway = json.loads((run.folder / "gateway.json").read_text())
-    controller = json.loads((run.folder / "controller-1.json").read_text())
-    hil_filled = controller["filled_ticks"] / (controller["steps"] + controller["filled_ticks"])
-    sil_filled = result.link["filled_ticks"] / len(result.trace["t_s"])
+    n = len(result.trace["t_s"])
+    stepped = set(tickcsv.read(run.folder / "controller-1.csv")["tick"].astype(int).tolist())
+    missed = [(first_tick + k) % TICK_STAMP_MODULO not in stepped for k in range(n)]
+    hil_filled, sil_filled = sum(missed) / n, result.link["filled_ticks"] / n
     print(f"\nround trip p50/p99 [ms]: HIL {gateway['round_trip']['p50_us'] / 1e3:.0f}/"
           f"{gateway['round_trip']['p99_us'] / 1e3:.0f}, SIL "
           f"{result.link['round_trip_p50_s'] * 1e3:.0f}/{result.link['round_trip_p99_s'] * 1e3:.0f}"
