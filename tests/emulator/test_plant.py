@@ -87,6 +87,15 @@ def test_gauge_offset_drift_noise_and_saturation():
     assert amp.read(-5.0) == (-2.0, True)
 
 
+def test_a_gauge_skipping_reads_reads_the_noise_of_one_that_made_them():
+    """SIL started at rig tick N (sil.first_tick) reads the noise the emulator read at N."""
+    made, skipped = (GaugeAmplifier(0.0, 0.0, 0.002, 2.0, seed=3) for _ in range(2))
+    for _ in range(5000):
+        made.read(0.0)
+    skipped.skip(5000)
+    assert [made.read(0.0) for _ in range(10)] == [skipped.read(0.0) for _ in range(10)]
+
+
 def test_drive_state_machine_needs_explicit_reset_after_watchdog():
     drive = Drive(watchdog_s=0.02)
     drive.command(0.0, 0.3, enable=True, fault_reset=False, theta_m_rad=0.0)

@@ -11,7 +11,7 @@ import can
 import numpy as np
 import pytest
 
-from protocol.frames import FrameEncoder, Layout, message
+from protocol.frames import TICK_STAMP_MODULO, FrameEncoder, Layout, message
 from protocol.timing import TS_S as TS
 from rig import config
 from rig.link.simlink import SimLink
@@ -102,21 +102,25 @@ def tick_of(frame: can.Message) -> int:
 
 
 def test_sil_loses_the_rig_bus_frames_the_gateway_loses() -> None:
-    """Each tick's SYNC, ENCODER and GAUGE heard by a gateway with 30 % loss, and the same ticks
-    in SIL: the same SYNCs and the same sensor pairs get through."""
+    """Each tick's SYNC, ENCODER and GAUGE heard by a gateway with 30 % loss from rig tick 65400
+    on (the 16-bit stamps wrap), and the same ticks in SIL started there (``sil.first_tick``):
+    the same SYNCs and the same sensor pairs get through."""
     gw, bus, link_cfg = gateway("link.loss=0.3")
-    enc, n = FrameEncoder(), 300
+    enc, n, first = FrameEncoder(), 300, 65_400
     try:
         for k in range(n):
-            for name, signals in (("SYNC", {"Tick": k}), ("ENCODER", {"ThetaM": 0.0, "Tick": k}),
-                                  ("GAUGE", {"GaugeTorque": 0.0, "Tick": k})):
+            low = (first + k) % TICK_STAMP_MODULO
+            for name, signals in (("SYNC", {"Tick": first + k}),
+                                  ("ENCODER", {"ThetaM": 0.0, "Tick": low}),
+                                  ("GAUGE", {"GaugeTorque": 0.0, "Tick": low})):
                 frame = enc.encode(name, **signals)
                 frame.timestamp = time.time()
                 gw.rig_bus.on_message_received(frame)
-        kept = [(f.arbitration_id, tick_of(f)) for f in gw.back.pop_due(math.inf)]
+        kept = [(f.arbitration_id, (tick_of(f) - first) % TICK_STAMP_MODULO)
+                for f in gw.back.pop_due(math.inf)]
     finally:
         bus.shutdown()
-    sim = SimLink(link_cfg)
+    sim = SimLink(link_cfg, first_tick=first)
     for k in range(n):
         sim.up(k, 0.0, 0.0)
     ids = {name: message(name).frame_id for name in ("SYNC", "ENCODER", "GAUGE")}
