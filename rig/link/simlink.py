@@ -14,9 +14,10 @@ GAUGE; a tick that lost either never does (the controller fills or coasts it: co
 Forward: a set point answering tick s starts its delay at s's deadline plus the hold s's SYNC had
 on the way up plus RELEASE_AFTER_DEADLINE_S (over a link the answer always comes later than that,
 so the gateway's cap at its arrival never binds), is due after the forward delay and its jitter
-(never before the one sent before it), leaves ``link.playout_lead_s`` before and is taken by the
-drive at the first tick at or after it is due; a lost one never arrives, and the drive keeps the
-newest one due. The controller's heartbeat rides with the commands every 100 ms.
+(never before the one sent before it, unless its SYNC was lost: then it is timed from the return
+delay, as in the gateway), leaves ``link.playout_lead_s`` before and is taken by the drive at the
+first tick at or after it is due; a lost one never arrives, and the drive keeps the newest one
+due. The controller's heartbeat rides with the commands every 100 ms.
 """
 
 from __future__ import annotations
@@ -61,7 +62,6 @@ class SimLink:
         self.holds = SyncHolds()
         self.round_trips: Counter[int] = Counter()  # due tick - answered tick: set points
         self.first_tick = first_tick
-        self._last_start = -math.inf
 
     @property
     def nominal_round_trip_s(self) -> float:
@@ -96,7 +96,6 @@ class SimLink:
     def send(self, stamp: int, theta_m_ref_rad: float) -> None:
         """A set point answering tick ``stamp`` onto the forward line (module docstring)."""
         start = command_start(stamp * TS_S, self.holds.held_s(stamp, self.back.delay))
-        self._last_start = start
         tick = self.first_tick + stamp
         self.forward.push(start, (stamp, theta_m_ref_rad), start=start, lead=self.lead_s,
                           key=(DRIVE_CMD_ID, tick))
