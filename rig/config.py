@@ -87,6 +87,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "controller.external_wait_s": (float, (1.0, 3600.0)),
     "sil.stall_rate_hz": (float, (0.0, 500.0)),
     "sil.stall_mean_s": (float, (0.0, 1.0)),
+    "sil.first_tick": (int, NONNEG),
     "sweep.workers": (int, (0, 4096)),
     "sweep.scheduler_timeout_s": (float, (0.1, 600.0)),
     "sweep.stable_ripple_rad": (float, (1e-6, 10.0)),
