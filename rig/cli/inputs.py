@@ -23,11 +23,11 @@ def load(args: argparse.Namespace, mode: str
     if not args.no_expectations:
         scen.require_expectations(mode)
     scen = scen.with_sets(args.overrides)
-    _check_controller(scen, scen.config(cfg)["controller"], mode)
+    check_controller(scen, scen.config(cfg)["controller"], mode)
     return cfg, scen, f"config {config.origin(path)}; scenario {config.origin(scen.path)}"
 
 
-def _check_controller(scen: scenario.Scenario, controller: dict[str, Any], mode: str) -> None:
+def check_controller(scen: scenario.Scenario, controller: dict[str, Any], mode: str) -> None:
     """The controller under test can run this scenario in this mode (told before any run)."""
     kind = controller["kind"]
     if kind == "python":

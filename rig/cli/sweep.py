@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_expectations:
         scen.require_expectations("sil")
     scen = scen.with_sets(args.overrides)
+    inputs.check_controller(scen, scen.config(cfg)["controller"], "sil")
     axes = [grid.parse_axis(item) for item in args.grid] or list(scen.sweep_axes)
     if not axes:
         raise ConfigError("--grid", "(none)", "", f"scenario {scen.name} has no [sweep.grid]: "

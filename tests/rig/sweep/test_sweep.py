@@ -85,6 +85,8 @@ def _hil(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     (("--grid", "plant.payload=1,2"), "--grid: plant.payload"),
     (("--grid", "plant.payload_kg=-1,0.05"), "--grid: plant.payload_kg = -1: must be in"),
     (("--seeds", "0"), "--seeds: N = 0: must be in [1, 1000]"),
+    (("--set", "controller.kind=external", "--grid", "moves.scale=1"),
+     "an external controller needs the bus"),
     (("--grid", "moves.scale=0.5,100"), "--grid: moves.scale = 100: must be a number in [0.01, 6]"),
     (("--grid", "plant.payload_kg=0.05", "--compare", "smith.adaptiv=false"),
      "--compare: smith.adaptiv = false: unknown key"),
