@@ -49,7 +49,8 @@ class ModelParams:
 def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]:
     """Exact ZOH discretisation of G_θ*·M* in x = [θm, θ̇m, θt, θ̇t], input u held over Ts.
 
-    Returns the entries of [Ad | Bd] that are not structurally zero, row by row:
+    Returns the entries of [Ad | Bd] that are not structurally zero, row by row, as Python floats
+    (numpy scalars would make every per-tick operation on the model state several times slower):
     (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3).
     """
     w2 = omega_rad_s * omega_rad_s
@@ -61,12 +62,12 @@ def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]
     m[2, 3] = 1.0
     m[3, 0] = w2
     m[3, 2] = -w2
-    e = linalg.expm(m * ts_s)
+    e = linalg.expm(m * ts_s).tolist()
     return (
-        e[0, 0], e[0, 1], e[0, 4],
-        e[1, 0], e[1, 1], e[1, 4],
-        e[2, 0], e[2, 1], e[2, 2], e[2, 3], e[2, 4],
-        e[3, 0], e[3, 1], e[3, 2], e[3, 3], e[3, 4],
+        e[0][0], e[0][1], e[0][4],
+        e[1][0], e[1][1], e[1][4],
+        e[2][0], e[2][1], e[2][2], e[2][3], e[2][4],
+        e[3][0], e[3][1], e[3][2], e[3][3], e[3][4],
     )
 
 

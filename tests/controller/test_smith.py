@@ -206,3 +206,16 @@ def test_from_config_uses_the_nominal_model() -> None:
     assert sp.params.omega_rad_s == CFG["smith"]["omega0_rad_s"]
     assert sp.delay_samples == round(CFG["smith"]["tau0_s"] / TS)
     assert sp.predictor == CFG["smith"]["predictor"]
+
+
+def test_step_computes_on_python_floats_before_and_after_a_retune() -> None:
+    """Floats in, floats out: a numpy scalar among the model's coefficients would make every
+    per-tick operation of the predictor, D^α and the supervisor several times slower."""
+    sp = controller()
+    alpha, kd = gains(80.0, 1.7 * 11.0, 11.0)
+    outputs = []
+    for k in range(20):
+        if k == 10:
+            sp.retune(11.0, 0.4, 0.04, kd, alpha, k=1.5)
+        outputs += [sp.step(0.1, 0.01 * k, 0.05), sp.prediction_error, sp.y_hat]
+    assert {type(v) for v in outputs} == {float}
