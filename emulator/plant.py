@@ -130,10 +130,15 @@ class FlexibleLinkPlant:
 
     def _configure(self, params: PlantParams) -> None:
         self.params = params
-        self.gains = drive_gains(params)
-        # [Phi | Gamma] of each mode, applied to [x; set point, voltage, held torque]
-        self._modes = {name: np.hstack(_discretise(a, b, self.ts_s))
-                       for name, (a, b) in _systems(params, self.gains).items()}
+        self.gains = g = drive_gains(params)
+        self._pid_gains = (g.kp, g.ki, g.kv, g.b, g.c0, g.c1, g.d)
+        # [Phi | Gamma] of each mode by (saturated, stuck), applied to
+        # [x; set point, voltage, held torque]
+        modes = {name: np.hstack(_discretise(a, b, self.ts_s))
+                 for name, (a, b) in _systems(params, self.gains).items()}
+        self._modes = {(saturated, stuck): modes[name + ("_stuck" if stuck else "")]
+                       for saturated, name in ((False, "closed"), (True, "saturated"))
+                       for stuck in (False, True)}
         self._w = np.zeros(N_STATES + 3)
         _, _, self._coulomb, self._k_l = params.reflected
         self._k, self._c = params.stiffness_nm_per_rad, params.link_damping
@@ -167,45 +172,63 @@ class FlexibleLinkPlant:
     @property
     def gauge_torque(self) -> float:
         """True coupling torque Gamma at the base of the link [N·m]."""
-        x = self.x
-        return float(self._k * (x[THETA_M] - x[THETA_T]) + self._c * (x[OMEGA_M] - x[OMEGA_T]))
+        return self._coupling(self.x.tolist())
+
+    def readings(self) -> tuple[float, float, float]:
+        """(theta_m [rad], theta_t [rad], Gamma [N·m]) of the present state in one read: what a
+        loop that needs all three each tick calls instead of the properties."""
+        x = self.x.tolist()
+        return x[THETA_M], x[THETA_T], self._coupling(x)
 
     def voltage(self, theta_m_ref: float) -> float:
         """Unsaturated drive voltage for set point ``theta_m_ref`` in the present state [V]."""
-        g, x = self.gains, self.x
-        r_f = g.c0 * x[F1] + g.c1 * x[F2] + g.d * theta_m_ref
-        pid = g.kp * (g.b * r_f - x[THETA_M]) + g.ki * x[XI] - g.kv * x[OMEGA_M]
-        return float(pid) + self.feedforward()
+        x = self.x.tolist()
+        return self._pid(x, theta_m_ref) + self._feedforward(x)
 
     def feedforward(self) -> float:
         """Friction feed-forward voltage u_ff [V], held over the tick."""
-        return self._ff * math.tanh(float(self.x[F2]) / self._ff_v)
+        return self._feedforward(self.x.tolist())
+
+    # the state as a list of floats (x.tolist()): one read of the array per tick
+
+    def _coupling(self, x: list[float]) -> float:
+        return self._k * (x[THETA_M] - x[THETA_T]) + self._c * (x[OMEGA_M] - x[OMEGA_T])
+
+    def _pid(self, x: list[float], theta_m_ref: float) -> float:
+        kp, ki, kv, b, c0, c1, d = self._pid_gains
+        r_f = c0 * x[F1] + c1 * x[F2] + d * theta_m_ref
+        return kp * (b * r_f - x[THETA_M]) + ki * x[XI] - kv * x[OMEGA_M]
+
+    def _feedforward(self, x: list[float]) -> float:
+        return self._ff * math.tanh(x[F2] / self._ff_v)
 
     def step(self, theta_m_ref: float) -> None:
         """Advance one tick with the set point ``theta_m_ref`` [rad] held."""
         limit, coulomb, k_l = self.params.voltage_limit_v, self._coulomb, self._k_l
-        u = self.voltage(theta_m_ref)
-        self.saturated = abs(u) > limit
-        mode = "saturated" if self.saturated else "closed"
-        u_applied = math.copysign(limit, u) if self.saturated else u
-        drive_torque = k_l * u_applied - self.gauge_torque
-        omega_m = float(self.x[OMEGA_M])
-        if omega_m == 0.0 and abs(drive_torque) <= coulomb:
-            mode += "_stuck"
+        x = self.x.tolist()
+        feedforward = self._feedforward(x)
+        u = self._pid(x, theta_m_ref) + feedforward
+        saturated = self.saturated = abs(u) > limit
+        u_applied = math.copysign(limit, u) if saturated else u
+        drive_torque = k_l * u_applied - self._coupling(x)
+        omega_m = x[OMEGA_M]
+        stuck = omega_m == 0.0 and abs(drive_torque) <= coulomb
+        if stuck:
             torque = 0.0
         else:
             direction = omega_m if omega_m != 0.0 else drive_torque
             torque = -math.copysign(coulomb, direction)
-        if not self.saturated:
-            torque += k_l * self.feedforward()  # a constant torque over the tick, like friction
+        if not saturated:
+            torque += k_l * feedforward  # a constant torque over the tick, like friction
         w = self._w
         w[:N_STATES] = self.x
         w[N_STATES:] = (theta_m_ref, u_applied, torque)
-        new = self._modes[mode] @ w
-        if omega_m != 0.0 and new[OMEGA_M] * omega_m < 0.0:
-            new[OMEGA_M] = 0.0
+        new = np.dot(self._modes[saturated, stuck], w)  # as @, with less call overhead
+        omega_new = float(new[OMEGA_M])
+        if omega_m != 0.0 and omega_new * omega_m < 0.0:
+            new[OMEGA_M] = omega_new = 0.0
         self.x = new
-        self.stuck = new[OMEGA_M] == 0.0
+        self.stuck = omega_new == 0.0
 
 
 def _systems(p: PlantParams, g: DriveGains) -> dict[str, tuple[np.ndarray, np.ndarray]]:

@@ -38,7 +38,7 @@ class GaugeAmplifier:
         self.noise_std_nm = noise_std_nm
         self.saturation_nm = saturation_nm
         self._rng = np.random.default_rng(seed)
-        self._noise: np.ndarray = np.empty(0)
+        self._noise: list[float] = []  # a block of standard normal draws, as floats
         self._next = 0
 
     @classmethod
@@ -57,8 +57,8 @@ class GaugeAmplifier:
         return value, False
 
     def _draw(self) -> float:
-        if self._next >= self._noise.size:
-            self._noise = self._rng.standard_normal(4096)
+        if self._next >= len(self._noise):
+            self._noise = self._rng.standard_normal(4096).tolist()
             self._next = 0
         self._next += 1
-        return float(self._noise[self._next - 1])
+        return self._noise[self._next - 1]

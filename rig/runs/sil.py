@@ -106,11 +106,12 @@ class _Rig:
         self.set_points: SetPointQueue[float] = SetPointQueue(
             round(cfg["timing"]["set_point_max_lead_s"] / TS_S))
 
-    def sense(self) -> tuple[float, float]:
-        return self.encoder.read(self.plant.theta_m), self.gauge.read(self.plant.gauge_torque)[0]
+    def sense(self, theta_m: float, gauge_torque: float) -> tuple[float, float]:
+        """Encoder and gauge readings of the plant's θm [rad] and Γ [N·m] (plant.readings())."""
+        return self.encoder.read(theta_m), self.gauge.read(gauge_torque)[0]
 
-    def advance(self, now_s: float, command: float | None) -> float:
-        theta_m = self.plant.theta_m
+    def advance(self, now_s: float, command: float | None, theta_m: float) -> float:
+        """One tick of the drive and the plant from θm [rad] (plant.readings())."""
         if command is not None:
             reset = self.drive.state == FAULT
             self.drive.command(now_s, command, enable=not reset, fault_reset=reset,
@@ -145,7 +146,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     back: DelayLine[tuple[float, float]] = DelayLine(d_ret)
     stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)
-    reference = [scenario.reference(k * TS_S) for k in range(n)]
+    reference = scenario.reference_samples(n, TS_S)
     rows: list[tuple] = []
     step_ns = np.zeros(n, dtype=np.int64)
     pending = sorted(scenario.events, key=lambda e: e.at_s)
@@ -162,7 +163,8 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             now = k * TS_S
             while pending and pending[0].at_s <= now + 1e-12:
                 log.append(_apply(pending.pop(0), k, rig, forward, back))
-            back.push(k, rig.sense())
+            theta_m, theta_t, gauge_torque = rig.plant.readings()  # after the events
+            back.push(k, rig.sense(theta_m, gauge_torque))
             arrived = back.pop_due(k)
             r = reference[k]
             t0 = clock()
@@ -179,14 +181,12 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             if not stalls.holds(k):
                 for due, set_point in forward.pop_released(k):
                     due_tick = round(due)
-                    if rig.drive.plausible(due_tick, set_point, rig.plant.theta_m):
+                    if rig.drive.plausible(due_tick, set_point, theta_m):
                         rig.set_points.push(k, due_tick, set_point)
-            plant = rig.plant
-            row = (now, r, u, plant.theta_m, sensors[0], sensors[1], plant.gauge_torque,
-                   plant.theta_t)
-            applied = rig.advance(now, rig.set_points.take(k))
-            rows.append((*row, applied, *core.trace_row(), (forward.delay + back.delay) * TS_S,
-                         plant.params.payload_kg, rig.drive.state))
+            applied = rig.advance(now, rig.set_points.take(k), theta_m)
+            rows.append((now, r, u, theta_m, *sensors, gauge_torque, theta_t, applied,
+                         *core.trace_row(), (forward.delay + back.delay) * TS_S,
+                         rig.plant.params.payload_kg, rig.drive.state))
             if progress and k % 5000 == 0:
                 progress(k / n)
     except KeyboardInterrupt:  # Ctrl-C: what was simulated so far is evaluated

@@ -67,6 +67,17 @@ def test_stuck_motor_rings_at_omega_and_sticks(params):
     assert omega == pytest.approx(params.omega, rel=2e-3)
 
 
+def test_readings_are_the_properties_of_the_present_state(params):
+    """One read for a loop (θm, θt, Γ) equals the properties, also after the state is set."""
+    plant = FlexibleLinkPlant(params, 0.002)
+    plant.reset()
+    plant.x[2] = 0.05
+    for k in range(300):
+        assert plant.readings() == (plant.theta_m, plant.theta_t, plant.gauge_torque)
+        plant.step(0.5 if k > 50 else 0.0)
+    assert plant.readings()[0] > 0.1 and plant.readings()[2] != 0.0
+
+
 def test_encoder_quantises_to_its_resolution():
     enc = Encoder(lsb_rad=7e-5)
     assert enc.read(0.0) == 0.0
