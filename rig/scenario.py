@@ -162,6 +162,31 @@ class Scenario:
             r = r + (move.to_rad - r) * _shape(move.shape, x)
         return r
 
+    def reference_samples(self, n: int, ts_s: float) -> list[float]:
+        """``reference(k·ts_s)`` for k = 0 … n−1, the same numbers. Between moves (every move
+        started so far complete, its x = 1 and shape 1) the value depends only on how many have
+        started, so it is computed once per rest, not per sample."""
+        out: list[float] = []
+        moves = self.moves
+        started = 0  # moves started so far (reference() reads them in this order)
+        moving: list[Move] = []  # those not complete yet
+        at_rest: dict[int, float] = {}  # started -> the value while all of them are complete
+        for k in range(n):
+            t = k * ts_s
+            while started < len(moves) and t >= moves[started].at_s:
+                moving.append(moves[started])
+                started += 1
+            if moving:
+                moving = [m for m in moving
+                          if m.duration_s > 0 and (t - m.at_s) / m.duration_s < 1.0]
+            if moving:
+                out.append(self.reference(t))
+            else:
+                if started not in at_rest:
+                    at_rest[started] = self.reference(t)
+                out.append(at_rest[started])
+        return out
+
 
 def _shape(shape: str, x: float) -> float:
     if shape == "step":

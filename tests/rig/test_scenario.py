@@ -90,3 +90,14 @@ def test_a_scenario_without_expectations_is_refused_unless_asked_for(tmp_path):
                          timeout=120)
     assert ran.returncode == 0, ran.stderr
     assert list(tmp_path.glob("t-sil-*/metrics.json"))
+
+
+@given(st.lists(st.tuples(st.floats(0.0, 2.0), st.floats(-3.0, 3.0), st.floats(0.0, 0.5),
+                          st.sampled_from(scenario.SHAPES)), max_size=4),
+       st.sampled_from([0.002, 0.01, 0.03]))
+def test_reference_samples_are_the_references_of_each_sample(moves, ts_s):
+    """Moves in any order (reference() reads them in file order), steps among them."""
+    scen = scenario.Scenario(name="t", description="", duration_s=3.0, overrides={}, compare={},
+                             moves=tuple(scenario.Move(*m) for m in moves))
+    n = round(3.0 / ts_s)
+    assert scen.reference_samples(n, ts_s) == [scen.reference(k * ts_s) for k in range(n)]
