@@ -44,6 +44,7 @@ bench: $(STAMP)
 	$(HIL) bench flood
 	$(PY) benchmarks/estimators.py
 	$(PY) benchmarks/link.py
+	$(PY) benchmarks/sil_speed.py
 
 clean:
 	rm -rf $(VENV) runs

@@ -1,0 +1,154 @@
+"""Benchmark of the SIL's speed (``hil sim``, rig.runs.sil.simulate): real-time factor and where a
+tick's time goes.
+
+Run: ``.venv/bin/python benchmarks/sil_speed.py [SCENARIO] [--runs N] [--set KEY=VALUE ...]``
+(a benchmark, not a test; prints tables, no pass/fail). SCENARIO defaults to paper-nominal.
+
+* Real-time factor of N runs (median, min, max): "loop" is simulated time over the wall time of
+  the tick loop (what ``hil sim`` reports as ``sim.realtime_factor``); "cell" over the wall time
+  of the whole ``simulate()`` call (building the controller and the trace columns too: what one
+  cell of a sweep costs before its metrics).
+* Profile of one more run under cProfile: the time of every function is given to the component
+  whose module it is in (COMPONENTS); the time of any other code (numpy, scipy, the standard
+  library, protocol helpers) goes to its callers in proportion to the time it spent for each.
+  The µs per tick are the shares times the median unprofiled cell wall time per tick. cProfile
+  adds a cost to every call (~0.3–1 µs on a shared host), so its shares overstate components
+  that make many small calls (calls/tick) against arithmetic-heavy ones (Smith predictor, D^α,
+  the plant's matrix step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from protocol.timing import TS_S  # noqa: E402
+from rig import config, scenario  # noqa: E402
+from rig.runs.sil import simulate  # noqa: E402
+
+COMPONENTS = (  # (label, module paths relative to the repository), first match wins
+    ("SIL loop (rig/runs/sil.py)", ("rig/runs/sil.py",)),
+    ("Smith predictor (controller/smith.py)", ("controller/smith.py",)),
+    ("D^α (controller/fractional.py)", ("controller/fractional.py",)),
+    ("exact-delay fits (estimator_delay/fit.py)", ("controller/estimator_delay/fit.py",)),
+    ("delay estimator's samples (estimator_delay/)", ("controller/estimator_delay/",)),
+    ("supervisor, ω estimator, sentinels", ("controller/supervisor/", "controller/sentinel.py",
+                                            "controller/estimator_frequency.py",
+                                            "controller/operators.py",
+                                            "controller/identify.py")),
+    ("controller core (controller/core.py)", ("controller/core.py",)),
+    ("set-point limiter (controller/commander.py)", ("controller/commander.py",)),
+    ("plant (emulator/plant.py)", ("emulator/plant.py",)),
+    ("sensors (emulator/sensors.py)", ("emulator/sensors.py",)),
+    ("drive, set-point queue (emulator/drive.py)", ("emulator/drive.py",)),
+    ("delay lines (rig/link/delayline.py)", ("rig/link/delayline.py",)),
+    ("scenario reference (rig/scenario.py)", ("rig/scenario.py",)),
+)
+OTHER = "other"
+
+
+def run_once(cfg: dict, scen: scenario.Scenario) -> tuple[float, float]:
+    """(loop real-time factor, cell real-time factor) of one run."""
+    start = time.perf_counter()
+    result = simulate(cfg, scen)
+    cell_s = time.perf_counter() - start
+    return result.realtime_factor, scen.duration_s / cell_s
+
+
+def _component(filename: str) -> str | None:
+    """The COMPONENTS label of a source file, None when it is not one of them."""
+    path = Path(filename)
+    if not path.is_absolute() or REPO not in path.parents:
+        return None
+    rel = path.relative_to(REPO).as_posix()
+    return next((label for label, prefixes in COMPONENTS
+                 if any(rel.startswith(p) for p in prefixes)), None)
+
+
+def component_costs(stats: pstats.Stats) -> dict[str, tuple[float, float]]:
+    """(own time [s], calls) per component; other code's are split among its callers."""
+    table = stats.stats  # type: ignore[attr-defined]
+    shares: dict[tuple, dict[str, float]] = {}
+
+    def owner(func: tuple, visiting: frozenset) -> dict[str, float]:
+        if func in shares:
+            return shares[func]
+        label = _component(func[0])
+        if label is not None:
+            return {label: 1.0}
+        callers = table.get(func, (0, 0, 0.0, 0.0, {}))[4]
+        total = sum(c[2] for c in callers.values())
+        out: dict[str, float] = {}
+        if func in visiting or total <= 0.0:
+            return {OTHER: 1.0}
+        for caller, c in callers.items():
+            for name, part in owner(caller, visiting | {func}).items():
+                out[name] = out.get(name, 0.0) + part * c[2] / total
+        shares[func] = out
+        return out
+
+    costs: dict[str, tuple[float, float]] = {}
+    for func, (_, calls, tottime, _, _) in table.items():
+        for name, part in owner(func, frozenset()).items():
+            seconds, count = costs.get(name, (0.0, 0.0))
+            costs[name] = (seconds + part * tottime, count + part * calls)
+    return costs
+
+
+def profile(cfg: dict, scen: scenario.Scenario) -> dict[str, tuple[float, float]]:
+    """Component costs (:func:`component_costs`) of one simulate() call under cProfile."""
+    prof = cProfile.Profile()
+    prof.runcall(simulate, cfg, scen)
+    return component_costs(pstats.Stats(prof))
+
+
+def print_profile(costs: dict[str, tuple[float, float]], us_per_tick: float, ticks: int) -> None:
+    """The component table, largest first: share of the profiled time, that share of the
+    unprofiled µs per tick, and calls per tick (cProfile charges each call alike, so its shares
+    overstate call-heavy components against arithmetic-heavy ones)."""
+    total_s = sum(s for s, _ in costs.values())
+    print(f"\n{'component':<46}{'share':>8}{'µs/tick':>9}{'calls/tick':>12}")
+    for name, (s, c) in sorted(costs.items(), key=lambda kv: -kv[1][0]):
+        share = s / total_s
+        print(f"{name:<46}{share * 100:>7.1f}%{share * us_per_tick:>9.1f}{c / ticks:>12.1f}")
+    calls = sum(c for _, c in costs.values())
+    print(f"{'total':<46}{100.0:>7.1f}%{us_per_tick:>9.1f}{calls / ticks:>12.1f}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", default="paper-nominal")
+    ap.add_argument("--runs", type=int, default=5, help="timed runs (default 5)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="configuration override, as for hil sim")
+    args = ap.parse_args(argv)
+    scen = scenario.load(args.scenario)
+    cfg = scen.config(config.load(REPO / "hil.toml"))
+    for item in args.set:  # --set wins over the scenario's [config], as in hil sim
+        config.apply_override(cfg, item)
+    config.validate(cfg, "--set")
+    simulate(cfg, scen)  # warm-up: imports, caches
+    loop, cell = zip(*(run_once(cfg, scen) for _ in range(args.runs)), strict=True)
+    ticks = round(scen.duration_s / TS_S)
+    print(f"{args.scenario}: {scen.duration_s:g} s simulated, {ticks} ticks, {args.runs} runs")
+    print(f"{'real-time factor':<18}{'median':>8}{'min':>8}{'max':>8}")
+    for name, values in (("loop", loop), ("cell", cell)):
+        print(f"{name:<18}{statistics.median(values):>8.1f}{min(values):>8.1f}"
+              f"{max(values):>8.1f}")
+    us_per_tick = scen.duration_s / statistics.median(cell) / ticks * 1e6
+    print_profile(profile(cfg, scen), us_per_tick, ticks)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
