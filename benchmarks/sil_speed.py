@@ -15,18 +15,26 @@ Run: ``.venv/bin/python benchmarks/sil_speed.py [SCENARIO] [--runs N] [--set KEY
   adds a cost to every call (~0.3–1 µs on a shared host), so its shares overstate components
   that make many small calls (calls/tick) against arithmetic-heavy ones (Smith predictor, D^α,
   the plant's matrix step).
+* Timed calls of one more run: the entry points of each component (ENTRY_POINTS) timed on the
+  wall clock around each call, the timed calls inside them taken off, and the timing's own cost
+  (measured on empty calls just before) too; far fewer timed calls than cProfile's, so closer to
+  the unprofiled costs. The rest is the unprofiled µs per tick minus the components'.
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import importlib
 import pstats
 import statistics
 import sys
 import time
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -55,6 +63,21 @@ COMPONENTS = (  # (label, module paths relative to the repository), first match 
     ("scenario reference (rig/scenario.py)", ("rig/scenario.py",)),
 )
 OTHER = "other"
+ENTRY_POINTS = (  # (component, "module:Class.attribute ..."): timed around each call
+    ("Smith predictor", "controller.smith:SmithPredictor.step"),
+    ("D^α", "controller.fractional:FractionalDerivative.update"),
+    ("supervisor step, without the fits", "controller.supervisor.supervisor:Supervisor.step"),
+    ("exact-delay fits (inline)", "controller.supervisor.tau:TauChannel.run_fit"),
+    ("controller core, trace row", "controller.core:ControllerCore.step ControllerCore.trace_row"),
+    ("set-point limiter", "controller.commander:SetPointLimiter.limit"),
+    ("delay lines", "rig.link.delayline:DelayLine.push DelayLine.pop_released DelayLine.pop_due"),
+    ("drive", "emulator.drive:Drive.plausible Drive.command Drive.tick"),
+    ("set-point queue", "emulator.drive:SetPointQueue.push SetPointQueue.take"),
+    ("plant", "emulator.plant:FlexibleLinkPlant.step FlexibleLinkPlant.readings "
+              "FlexibleLinkPlant.theta_m FlexibleLinkPlant.theta_t FlexibleLinkPlant.gauge_torque"),
+    ("sensors", "emulator.sensors:Encoder.read GaugeAmplifier.read GaugeAmplifier.advance"),
+)
+REST = "the rest: SIL loop, setup, trace columns"
 
 
 def run_once(cfg: dict, scen: scenario.Scenario) -> tuple[float, float]:
@@ -125,6 +148,103 @@ def print_profile(costs: dict[str, tuple[float, float]], us_per_tick: float, tic
     print(f"{'total':<46}{100.0:>7.1f}%{us_per_tick:>9.1f}{calls / ticks:>12.1f}")
 
 
+class EntryTimer:
+    """Own wall time [ns] and calls per component of ENTRY_POINTS: each call is timed, and the
+    time of the timed calls inside it is taken off. The timing's own cost is taken off too, as
+    measured on empty calls just before (:meth:`calibrate`)."""
+
+    def __init__(self) -> None:
+        self.own_ns: Counter[str] = Counter()
+        self.calls: Counter[str] = Counter()
+        self.inner_calls: Counter[str] = Counter()  # timed calls made inside a component's own
+        self._stack: list[list[Any]] = []  # [label, time of the timed calls inside it]
+        self.cost_in_ns = self.cost_out_ns = 0.0
+
+    def wrap(self, label: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` timed as part of component ``label``."""
+        clock, stack = time.perf_counter_ns, self._stack
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            stack.append([label, 0])
+            start = clock()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent = clock() - start
+                _, inner = stack.pop()
+                self.own_ns[label] += spent - inner
+                self.calls[label] += 1
+                if stack:
+                    stack[-1][1] += spent
+                    self.inner_calls[stack[-1][0]] += 1
+
+        return timed
+
+    def calibrate(self, n: int = 100_000) -> None:
+        """The cost a timed call adds inside it (cost_in_ns) and to its caller (cost_out_ns), on
+        a call with the arguments of a typical entry point (two positional, one keyword)."""
+        probe = EntryTimer()
+        inner = probe.wrap("inner", lambda a, b, c=None: None)
+
+        def outer() -> None:
+            for _ in range(n):
+                inner(1, 2.0, c=3.0)
+
+        probe.wrap("outer", outer)()
+        self.cost_in_ns = probe.own_ns["inner"] / n
+        self.cost_out_ns = probe.own_ns["outer"] / n
+
+    def net_ns(self) -> dict[str, float]:
+        """Own time [ns] per component net of the timing's cost."""
+        return {label: self.own_ns[label] - self.calls[label] * self.cost_in_ns
+                - self.inner_calls[label] * self.cost_out_ns for label in self.own_ns}
+
+
+@contextmanager
+def timed_entry_points(timer: EntryTimer) -> Iterator[None]:
+    """ENTRY_POINTS wrapped by ``timer`` (those the code has), restored after."""
+    saved = []
+    for label, spec in ENTRY_POINTS:
+        module, _, names = spec.partition(":")
+        for name in names.split():
+            cls_name, _, attr = name.partition(".")
+            cls = getattr(importlib.import_module(module), cls_name)
+            original = cls.__dict__.get(attr)
+            if original is None:
+                continue
+            saved.append((cls, attr, original))
+            if isinstance(original, property):
+                setattr(cls, attr, property(timer.wrap(label, original.fget)))
+            else:
+                setattr(cls, attr, timer.wrap(label, original))
+    try:
+        yield
+    finally:
+        for cls, attr, original in saved:
+            setattr(cls, attr, original)
+
+
+def entry_point_profile(cfg: dict, scen: scenario.Scenario) -> dict[str, tuple[float, float]]:
+    """(net own time [s], calls) per ENTRY_POINTS component of one run."""
+    timer = EntryTimer()
+    timer.calibrate()
+    with timed_entry_points(timer):
+        simulate(cfg, scen)
+    return {label: (ns / 1e9, timer.calls[label]) for label, ns in timer.net_ns().items()}
+
+
+def print_entry_profile(costs: dict[str, tuple[float, float]], us_per_tick: float,
+                        ticks: int) -> None:
+    """The entry-point table, largest first: µs per tick, share of the unprofiled µs per tick,
+    calls per tick; REST is that time minus the components'."""
+    rows = {name: (s / ticks * 1e6, c / ticks) for name, (s, c) in costs.items()}
+    rows[REST] = (us_per_tick - sum(us for us, _ in rows.values()), 0.0)
+    print(f"\n{'component (timed calls)':<46}{'µs/tick':>9}{'share':>8}{'calls/tick':>12}")
+    for name, (us, calls) in sorted(rows.items(), key=lambda kv: -kv[1][0]):
+        print(f"{name:<46}{us:>9.1f}{us / us_per_tick * 100:>7.1f}%{calls:>12.1f}")
+    print(f"{'total (unprofiled)':<46}{us_per_tick:>9.1f}{100.0:>7.1f}%")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", default="paper-nominal")
@@ -147,6 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{max(values):>8.1f}")
     us_per_tick = scen.duration_s / statistics.median(cell) / ticks * 1e6
     print_profile(profile(cfg, scen), us_per_tick, ticks)
+    print_entry_profile(entry_point_profile(cfg, scen), us_per_tick, ticks)
     return 0
 
 
