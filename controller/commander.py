@@ -68,11 +68,20 @@ class SetPointLimiter:
     def limit(self, tick: int, theta_m_ref_rad: float) -> float:
         """The set point [rad] to send for ``tick`` (a full count or its low 16 bits, as the
         SyncTick stamp) instead of ``theta_m_ref_rad``."""
-        u = min(max(theta_m_ref_rad, -self.travel_rad), self.travel_rad)
+        u = _clamp(theta_m_ref_rad, -self.travel_rad, self.travel_rad)
         if self._last is not None:
             step = self.max_step_rad * max(1, abs(stamp_offset(tick, self._last[0])))
-            u = min(max(u, self._last[1] - step), self._last[1] + step)
+            u = _clamp(u, self._last[1] - step, self._last[1] + step)
         if u != theta_m_ref_rad:
             self.saturated += 1
         self._last = (tick, u)
         return u
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    """min(max(x, lo), hi), the same number (nan stays nan), without two generic calls."""
+    if x < lo:
+        x = lo
+    if x > hi:
+        x = hi
+    return x
