@@ -4,6 +4,7 @@ started, waited for, and stopped with nothing left running."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from protocol.errors import LinkError
 from rig.process import stop_child
+from rig.sweep.engine import ONE_THREAD
 
 START_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 10.0
@@ -53,7 +55,8 @@ class LocalDaskCluster:
 
     def _start(self, argv: list[str], name: str) -> None:
         log = (self.logs / f"dask-{name}.log").open("w")
-        self._procs.append(subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT))
+        env = {**os.environ, **ONE_THREAD}
+        self._procs.append(subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env))
 
     def _wait_for_workers(self) -> None:
         from distributed import Client

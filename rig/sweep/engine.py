@@ -20,6 +20,10 @@ from rig.sweep import cell
 from rig.sweep.cell import STOPPED, CellJob, run_cell
 
 POLL_S = 0.2  # how often the feeding loop looks at the stop request [s]
+ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                     "MKL_NUM_THREADS")}
+"""A cell's numerics on one thread: the BLAS's own threads would spin on the cores the other
+workers use (the results are the same)."""
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://")
 
 
@@ -58,6 +62,8 @@ def open_engine(workers: int | None, scheduler: str | None,
             yield engine
         return
     n = workers or default_workers()
+    saved = {name: os.environ.get(name) for name in ONE_THREAD}
+    os.environ.update(ONE_THREAD)  # the pool's processes start with it (lazily, on submit)
     context = multiprocessing.get_context("spawn")
     stop = context.Event()
     pool = cf.ProcessPoolExecutor(n, mp_context=context, initializer=_local_worker_start,
@@ -67,6 +73,11 @@ def open_engine(workers: int | None, scheduler: str | None,
                      stop.set)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 @contextlib.contextmanager
