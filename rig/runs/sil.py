@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -91,6 +92,11 @@ class HostStalls:
         s = cfg["sil"]
         return cls(s["stall_rate_hz"], s["stall_mean_s"], cfg["link"]["seed"] + 7)
 
+    @property
+    def active(self) -> bool:
+        """Whether any stall can happen (``rate_hz`` > 0): else :meth:`holds` is always False."""
+        return self._p > 0
+
     def holds(self, k: int) -> bool:
         """True when tick ``k``'s released set points are held back."""
         if k >= self._until and self._p > 0 and self._rng.random() < self._p:
@@ -152,12 +158,19 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)
     reference = scenario.reference_samples(n, TS_S)
-    rows: list[tuple] = []
-    step_ns = np.zeros(n, dtype=np.int64)
+    trace = array("d")  # the RECORDED values, tick after tick
+    step_ns = array("q", bytes(8 * n))
     pending = sorted(scenario.events, key=lambda e: e.at_s)
     log: list[dict[str, Any]] = []
     sensors, u = (0.0, 0.0), math.nan
-    clock = time.perf_counter_ns
+    round_trip_s, payload_kg = link.nominal_round_trip_s, rig.plant.params.payload_kg
+    # bound methods, looked up once: the loop below runs 500 times per simulated second
+    record, clock = trace.extend, time.perf_counter_ns
+    readings, sense = rig.plant.readings, rig.sense
+    up, arrived, send, released = link.up, link.arrived, link.send, link.released
+    before_step, limit, step, trace_row = gaps.before_step, limiter.limit, core.step, core.trace_row
+    drive, push, take, advance = rig.drive, rig.set_points.push, rig.set_points.take, rig.advance
+    holds = stalls.holds if stalls.active else None
     start = time.perf_counter()
     cut_short = False
     try:
@@ -166,45 +179,49 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                 cut_short = True
                 break
             now = k * TS_S
-            while pending and pending[0].at_s <= now + 1e-12:
-                log.append(_apply(pending.pop(0), k, rig, link))
-            theta_m, theta_t, gauge_torque = rig.plant.readings()  # after the events
-            link.up(k, *rig.sense(theta_m, gauge_torque))
+            if pending and pending[0].at_s <= now + 1e-12:
+                while pending and pending[0].at_s <= now + 1e-12:
+                    log.append(_apply(pending.pop(0), k, rig, link))
+                round_trip_s, payload_kg = link.nominal_round_trip_s, rig.plant.params.payload_kg
+            theta_m, theta_t, gauge_torque = readings()  # after the events
+            up(k, *sense(theta_m, gauge_torque))
             r = reference[k]
             t0 = clock()
-            for tick, theta_m, gauge in link.arrived(k):
-                if gaps.before_step(tick, r, theta_m, gauge):
+            for tick, theta_m, gauge in arrived(k):
+                if before_step(tick, r, theta_m, gauge):
                     sensors = (theta_m, gauge)
-                    u = limiter.limit(tick, core.step(r, theta_m, gauge))
-                    link.send(tick, u)
+                    u = limit(tick, step(r, theta_m, gauge))
+                    send(tick, u)
             step_ns[k] = clock() - t0
             if on_tick is not None:
                 on_tick(k, core)
-            if not stalls.holds(k):
-                for due_tick, set_point in link.released(k):
-                    if rig.drive.plausible(due_tick, set_point, theta_m):
-                        rig.set_points.push(k, due_tick, set_point)
-            applied = rig.advance(now, rig.set_points.take(k), theta_m)
-            rows.append((now, r, u, theta_m, *sensors, gauge_torque, theta_t, applied,
-                         *core.trace_row(), link.nominal_round_trip_s,
-                         rig.plant.params.payload_kg, rig.drive.state))
+            if holds is None or not holds(k):
+                for due_tick, set_point in released(k):
+                    if drive.plausible(due_tick, set_point, theta_m):
+                        push(k, due_tick, set_point)
+            applied = advance(now, take(k), theta_m)
+            record((now, r, u, theta_m, *sensors, gauge_torque, theta_t, applied, *trace_row(),
+                    round_trip_s, payload_kg, drive.state))
             if progress and k % 5000 == 0:
                 progress(k / n)
     except KeyboardInterrupt:  # Ctrl-C: what was simulated so far is evaluated
         cut_short = True
     wall = time.perf_counter() - start
-    return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
-                     step_ns[:len(rows)] / 1e3, wall, restarts=list(core.restart_events),
-                     cfg=cfg, core=core, cut_short=cut_short,
+    columns = _columns(trace, rig)
+    ran = len(columns["t_s"])
+    return SimResult(scenario.name, columns, list(core.lock_events), log,
+                     np.frombuffer(step_ns, dtype=np.int64)[:ran] / 1e3, wall,
+                     restarts=list(core.restart_events), cfg=cfg, core=core, cut_short=cut_short,
                      safety={"saturated": limiter.saturated,
                              "implausible": rig.drive.envelope.implausible},
                      link={**link.summary(), "filled_ticks": gaps.filled,
                            "coasted_ticks": gaps.coasted})
 
 
-def _columns(rows: list[tuple], rig: _Rig) -> dict[str, np.ndarray]:
-    """The trace as COLUMNS arrays (plant truths derived from the recorded payload)."""
-    data = np.array(rows, dtype=float).reshape(-1, len(RECORDED))
+def _columns(trace: array, rig: _Rig) -> dict[str, np.ndarray]:
+    """The trace as COLUMNS arrays (plant truths derived from the recorded payload); ``trace``
+    holds the RECORDED values row after row."""
+    data = np.array(trace, dtype=float).reshape(-1, len(RECORDED))
     out = {name: data[:, i] for i, name in enumerate(RECORDED)}
     p = rig.params
     out["omega_truth"] = p.omega_at(out["payload_kg"])
