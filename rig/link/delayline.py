@@ -100,10 +100,12 @@ class DelayLine(Generic[T]):
                 self.dropped += 1
                 return None
             extra = jitter * self.jitter
-        start = now if start is None else start
+        if start is None:
+            start = now
         due = start + self.delay + extra
         if start >= self._last_start - SAME_START_S:
-            due = max(due, self._last_due)
+            if self._last_due > due:  # max(due, last due), without the call
+                due = self._last_due
             self._last_start, self._last_due = start, due
         return due
 
@@ -128,15 +130,18 @@ class DelayLine(Generic[T]):
         return end
 
     def pop_due(self, now: float) -> list[T]:
-        """Items whose release time has come, oldest first."""
-        return [item for _, item in self.pop_released(now)]
+        """Items whose release time has come, oldest first (as :meth:`pop_released`)."""
+        queue, out = self._queue, []
+        while queue and queue[0][0] <= now:
+            out.append(queue.popleft()[2])
+        return out
 
     def pop_released(self, now: float) -> list[tuple[float, T]]:
         """(due time, item) of the items whose release time has come, oldest first (an item
         whose release time has come waits for the ones queued before it)."""
-        out = []
-        while self._queue and self._queue[0][0] <= now:
-            _, due, item = self._queue.popleft()
+        queue, out = self._queue, []
+        while queue and queue[0][0] <= now:
+            _, due, item = queue.popleft()
             out.append((due, item))
         return out
 

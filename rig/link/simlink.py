@@ -95,20 +95,20 @@ class SimLink:
 
     def send(self, stamp: int, theta_m_ref_rad: float) -> None:
         """A set point answering tick ``stamp`` onto the forward line (module docstring)."""
+        forward, tick = self.forward, self.first_tick + stamp
         start = command_start(stamp * TS_S, self.holds.held_s(stamp, self.back.delay))
-        tick = self.first_tick + stamp
-        self.forward.push(start, (stamp, theta_m_ref_rad), start=start, lead=self.lead_s,
-                          key=(DRIVE_CMD_ID, tick))
-        if tick % HEARTBEAT_EVERY == 0 and self.forward.jitter:  # else it holds nothing back
-            self.forward.due(start, start=start, key=(CONTROLLER_BEAT, tick))
+        key = (DRIVE_CMD_ID, tick) if forward.jitter or forward.loss else None  # else unused
+        forward.push(start, (stamp, theta_m_ref_rad), start=start, lead=self.lead_s, key=key)
+        if forward.jitter and tick % HEARTBEAT_EVERY == 0:  # else it holds nothing back
+            forward.due(start, start=start, key=(CONTROLLER_BEAT, tick))
 
     def released(self, k: int) -> list[tuple[int, float]]:
         """(due tick, set point) of the set points reaching the drive by tick ``k``'s deadline,
         in the order they were sent."""
-        out = []
+        out, trips = [], self.round_trips
         for due, (stamp, u) in self.forward.pop_released(k * TS_S + TICK_SLACK_S):
             tick = tick_at(due, 0.0, TS_S)
-            self.round_trips[tick - stamp] += 1
+            trips[tick - stamp] += 1
             out.append((tick, u))
         return out
 
