@@ -58,7 +58,7 @@ class SafetyEnvelope:
         """True when the set point due at ``due_tick`` is plausible (then it is the last one)."""
         ok = math.isfinite(theta_ref_rad) and abs(theta_ref_rad) <= self.travel_rad
         if ok and self._accepted_rad is not None:
-            ticks = max(1, abs(due_tick - self._judged_tick))
+            ticks = abs(due_tick - self._judged_tick) or 1  # at least one (ticks are ints)
             ok = abs(theta_ref_rad - self._accepted_rad) <= self.max_step_rad * ticks
         self._judged_tick = due_tick
         if ok:
@@ -119,12 +119,12 @@ class Drive:
     def tick(self, now_s: float, theta_m_rad: float) -> float:
         """Check the watchdog and the following error at ``now_s``; returns the set point to
         apply this tick [rad]."""
-        if self.state == ENABLED and (self.last_command_s is None
-                                      or now_s - self.last_command_s >= self.watchdog_s - 1e-9):
-            self._fault(WATCHDOG, theta_m_rad, now_s)
-        elif self.state == ENABLED and abs(self.set_point_rad - theta_m_rad) > \
-                self.following_error_rad:
-            self._fault(FOLLOWING_ERROR, theta_m_rad, now_s)
+        if self.state == ENABLED:
+            last = self.last_command_s
+            if last is None or now_s - last >= self.watchdog_s - 1e-9:
+                self._fault(WATCHDOG, theta_m_rad, now_s)
+            elif abs(self.set_point_rad - theta_m_rad) > self.following_error_rad:
+                self._fault(FOLLOWING_ERROR, theta_m_rad, now_s)
         return self.set_point_rad if self.state == ENABLED else self.hold_rad
 
     def _fault(self, code: int, theta_m_rad: float, now_s: float | None) -> None:
@@ -162,30 +162,45 @@ class SetPointQueue(Generic[T]):
     def push(self, tick: int, stamp: int, item: T, arrived_s: float = 0.0) -> bool:
         """Queue ``item`` stamped ``stamp`` arriving during ``tick`` (the full count) at
         ``arrived_s``; False (and counted) when it is due more than ``max_lead_ticks`` ahead."""
-        due = self.due_of(tick, stamp)
+        due = tick + stamp_offset(stamp, tick)  # due_of, without the call
         if due - tick > self.max_lead_ticks:
             self.too_early += 1
             return False
-        entry = (due, self._arrivals, arrived_s, item)
+        queue, entry = self._queue, (due, self._arrivals, arrived_s, item)
         self._arrivals += 1
-        i = len(self._queue)
-        while i > 0 and self._queue[i - 1][0] > entry[0]:
+        if not queue or queue[-1][0] <= due:  # the usual case: due after the ones queued
+            queue.append(entry)
+            return True
+        i = len(queue)
+        while i > 0 and queue[i - 1][0] > due:
             i -= 1
-        self._queue.insert(i, entry)
+        queue.insert(i, entry)
         return True
 
     def take(self, tick: int, arrived_by_s: float = float("inf")) -> T | None:
         """The newest item due at ``tick`` that had arrived by ``arrived_by_s``, unless one that
         arrived after it was taken before; None when there is none."""
-        newest, keep, i = None, [], 0
-        while i < len(self._queue) and self._queue[i][0] <= tick:
-            entry = self._queue[i]
+        queue = self._queue
+        if not queue or queue[0][0] > tick:
+            return None
+        if len(queue) == 1 or queue[1][0] > tick:  # the usual case: one due, at the head
+            _, arrival, at_s, item = queue[0]
+            if at_s > arrived_by_s:
+                return None
+            del queue[0]
+            if arrival > self._taken:
+                self._taken = arrival
+                return item
+            return None
+        newest, keep, i, size = None, [], 0, len(queue)
+        while i < size and queue[i][0] <= tick:
+            entry = queue[i]
             if entry[2] > arrived_by_s:
                 keep.append(entry)  # landed after this tick's deadline: a later tick's
             elif entry[1] > self._taken:
                 self._taken, newest = entry[1], entry[3]
             i += 1
-        self._queue[:i] = keep
+        queue[:i] = keep
         return newest
 
     def __len__(self) -> int:
