@@ -120,10 +120,6 @@ class _Rig:
         self.set_points: SetPointQueue[float] = SetPointQueue(
             round(cfg["timing"]["set_point_max_lead_s"] / TS_S))
 
-    def sense(self, theta_m: float, gauge_torque: float) -> tuple[float, float]:
-        """Encoder and gauge readings of the plant's θm [rad] and Γ [N·m] (plant.readings())."""
-        return self.encoder.read(theta_m), self.gauge.read(gauge_torque)[0]
-
     def advance(self, now_s: float, command: float | None, theta_m: float) -> float:
         """One tick of the drive and the plant from θm [rad] (plant.readings())."""
         if command is not None:
@@ -166,7 +162,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     round_trip_s, payload_kg = link.nominal_round_trip_s, rig.plant.params.payload_kg
     # bound methods, looked up once: the loop below runs 500 times per simulated second
     record, clock = trace.extend, time.perf_counter_ns
-    readings, sense = rig.plant.readings, rig.sense
+    readings, encoder, gauge_amp = rig.plant.readings, rig.encoder.read, rig.gauge.read
     up, arrived, send, released = link.up, link.arrived, link.send, link.released
     before_step, limit, step, trace_row = gaps.before_step, limiter.limit, core.step, core.trace_row
     drive, push, take, advance = rig.drive, rig.set_points.push, rig.set_points.take, rig.advance
@@ -184,7 +180,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                     log.append(_apply(pending.pop(0), k, rig, link))
                 round_trip_s, payload_kg = link.nominal_round_trip_s, rig.plant.params.payload_kg
             theta_m, theta_t, gauge_torque = readings()  # after the events
-            up(k, *sense(theta_m, gauge_torque))
+            up(k, encoder(theta_m), gauge_amp(gauge_torque)[0])  # the sensors' readings
             r = reference[k]
             t0 = clock()
             for tick, theta_m, gauge in arrived(k):
