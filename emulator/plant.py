@@ -139,7 +139,9 @@ class FlexibleLinkPlant:
         self._modes = {(saturated, stuck): modes[name + ("_stuck" if stuck else "")]
                        for saturated, name in ((False, "closed"), (True, "saturated"))
                        for stuck in (False, True)}
-        self._w = np.zeros(N_STATES + 3)
+        self._w = np.zeros(N_STATES + 3)  # [x; set point, voltage, held torque] of a step
+        self._w_x = self._w[:N_STATES]  # its state part, a view (filled with [...] =: fastest)
+        self._limit_v = params.voltage_limit_v
         _, _, self._coulomb, self._k_l = params.reflected
         self._k, self._c = params.stiffness_nm_per_rad, params.link_damping
         self._ff = params.friction_compensation * self._coulomb / self._k_l
@@ -204,7 +206,7 @@ class FlexibleLinkPlant:
 
     def step(self, theta_m_ref: float) -> None:
         """Advance one tick with the set point ``theta_m_ref`` [rad] held."""
-        limit, coulomb, k_l = self.params.voltage_limit_v, self._coulomb, self._k_l
+        limit, coulomb, k_l = self._limit_v, self._coulomb, self._k_l
         x = self.x.tolist()
         feedforward = self._feedforward(x)
         u = self._pid(x, theta_m_ref) + feedforward
@@ -221,9 +223,11 @@ class FlexibleLinkPlant:
         if not saturated:
             torque += k_l * feedforward  # a constant torque over the tick, like friction
         w = self._w
-        w[:N_STATES] = self.x
-        w[N_STATES:] = (theta_m_ref, u_applied, torque)
-        new = np.dot(self._modes[saturated, stuck], w)  # as @, with less call overhead
+        self._w_x[...] = self.x
+        w[N_STATES] = theta_m_ref  # item by item: less overhead than a slice from a tuple
+        w[N_STATES + 1] = u_applied
+        w[N_STATES + 2] = torque
+        new = self._modes[saturated, stuck].dot(w)  # np.dot's BLAS call, less call overhead
         omega_new = float(new[OMEGA_M])
         if omega_m != 0.0 and omega_new * omega_m < 0.0:
             new[OMEGA_M] = omega_new = 0.0
