@@ -3,6 +3,10 @@ tick's time goes.
 
 Run: ``.venv/bin/python benchmarks/sil_speed.py [SCENARIO] [--runs N] [--set KEY=VALUE ...]``
 (a benchmark, not a test; prints tables, no pass/fail). SCENARIO defaults to paper-nominal.
+It measures one sweep worker: the numerics on one thread, as ``hil sweep`` runs its cells
+(rig.sweep.engine.ONE_THREAD; the script starts itself again with it when the environment lacks
+it); ``--blas-threads`` keeps the BLAS's own threads instead (a loaded host: far slower, the
+plant's small matrix product included).
 
 * Real-time factor of N runs (median, min, max): "loop" is simulated time over the wall time of
   the tick loop (what ``hil sim`` reports as ``sim.realtime_factor``); "cell" over the wall time
@@ -26,6 +30,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import importlib
+import os
 import pstats
 import statistics
 import sys
@@ -43,6 +48,7 @@ if str(REPO) not in sys.path:
 from protocol.timing import TS_S  # noqa: E402
 from rig import config, scenario  # noqa: E402
 from rig.runs.sil import simulate  # noqa: E402
+from rig.sweep.engine import ONE_THREAD  # noqa: E402
 
 COMPONENTS = (  # (label, module paths relative to the repository), first match wins
     ("SIL loop (rig/runs/sil.py)", ("rig/runs/sil.py",)),
@@ -251,7 +257,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=5, help="timed runs (default 5)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="configuration override, as for hil sim")
+    ap.add_argument("--blas-threads", action="store_true",
+                    help="keep the BLAS's threads (default: one thread, as a sweep's worker)")
     args = ap.parse_args(argv)
+    if not args.blas_threads and any(os.environ.get(k) != v for k, v in ONE_THREAD.items()):
+        # the BLAS reads its thread count when it loads: start again with it set
+        again = sys.argv[1:] if argv is None else list(argv)
+        os.execve(sys.executable, [sys.executable, __file__, *again],
+                  {**os.environ, **ONE_THREAD})
     scen = scenario.load(args.scenario)
     cfg = scen.config(config.load(REPO / "hil.toml"))
     for item in args.set:  # --set wins over the scenario's [config], as in hil sim
