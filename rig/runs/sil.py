@@ -17,6 +17,7 @@ come back in DRIVE_STATUS over the link).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from array import array
 from collections.abc import Callable
@@ -45,6 +46,8 @@ RECORDED = (
     *ControllerCore.TRACE_FIELDS, "tau_truth", "payload_kg", "drive_state",
 )
 DERIVED = ("omega_truth", "k_truth", "mu_truth")
+ROW = struct.Struct(f"{len(RECORDED)}d")  # one tick's RECORDED values: packing them as doubles
+# costs less than a tuple kept for np.array, or array("d").extend (which converts item by item)
 COLUMNS = RECORDED + DERIVED
 SIL_EVENTS = ("payload", "delay", "return_delay", "gauge_offset", "gauge_drift", "gauge_noise",
               "link_cut", "jitter", "loss")
@@ -154,18 +157,19 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     stalls = HostStalls.from_config(cfg)
     n = round(scenario.duration_s / TS_S)
     reference = scenario.reference_samples(n, TS_S)
-    trace = array("d")  # the RECORDED values, tick after tick
+    rows: list[bytes] = []  # each tick's RECORDED values packed as doubles (ROW)
     step_ns = array("q", bytes(8 * n))
     pending = sorted(scenario.events, key=lambda e: e.at_s)
     log: list[dict[str, Any]] = []
     sensors, u = (0.0, 0.0), math.nan
     round_trip_s, payload_kg = link.nominal_round_trip_s, rig.plant.params.payload_kg
     # bound methods, looked up once: the loop below runs 500 times per simulated second
-    record, clock = trace.extend, time.perf_counter_ns
+    record, row, clock = rows.append, ROW.pack, time.perf_counter_ns
     readings, encoder, gauge_amp = rig.plant.readings, rig.encoder.read, rig.gauge.read
     up, arrived, send, released = link.up, link.arrived, link.send, link.released
     before_step, limit, step, trace_row = gaps.before_step, limiter.limit, core.step, core.trace_row
     drive, push, take, advance = rig.drive, rig.set_points.push, rig.set_points.take, rig.advance
+    plausible, ts_s = drive.plausible, TS_S
     holds = stalls.holds if stalls.active else None
     start = time.perf_counter()
     cut_short = False
@@ -174,7 +178,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             if stop():
                 cut_short = True
                 break
-            now = k * TS_S
+            now = k * ts_s
             if pending and pending[0].at_s <= now + 1e-12:
                 while pending and pending[0].at_s <= now + 1e-12:
                     log.append(_apply(pending.pop(0), k, rig, link))
@@ -193,20 +197,18 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                 on_tick(k, core)
             if holds is None or not holds(k):
                 for due_tick, set_point in released(k):
-                    if drive.plausible(due_tick, set_point, theta_m):
+                    if plausible(due_tick, set_point, theta_m):
                         push(k, due_tick, set_point)
             applied = advance(now, take(k), theta_m)
-            record((now, r, u, theta_m, *sensors, gauge_torque, theta_t, applied, *trace_row(),
-                    round_trip_s, payload_kg, drive.state))
+            record(row(now, r, u, theta_m, *sensors, gauge_torque, theta_t, applied, *trace_row(),
+                       round_trip_s, payload_kg, drive.state))
             if progress and k % 5000 == 0:
                 progress(k / n)
     except KeyboardInterrupt:  # Ctrl-C: what was simulated so far is evaluated
         cut_short = True
     wall = time.perf_counter() - start
-    columns = _columns(trace, rig)
-    ran = len(columns["t_s"])
-    return SimResult(scenario.name, columns, list(core.lock_events), log,
-                     np.frombuffer(step_ns, dtype=np.int64)[:ran] / 1e3, wall,
+    return SimResult(scenario.name, _columns(rows, rig), list(core.lock_events), log,
+                     np.frombuffer(step_ns, dtype=np.int64)[:len(rows)] / 1e3, wall,
                      restarts=list(core.restart_events), cfg=cfg, core=core, cut_short=cut_short,
                      safety={"saturated": limiter.saturated,
                              "implausible": rig.drive.envelope.implausible},
@@ -214,10 +216,10 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
                            "coasted_ticks": gaps.coasted})
 
 
-def _columns(trace: array, rig: _Rig) -> dict[str, np.ndarray]:
-    """The trace as COLUMNS arrays (plant truths derived from the recorded payload); ``trace``
-    holds the RECORDED values row after row."""
-    data = np.array(trace, dtype=float).reshape(-1, len(RECORDED))
+def _columns(rows: list[bytes], rig: _Rig) -> dict[str, np.ndarray]:
+    """The trace as COLUMNS arrays (plant truths derived from the recorded payload) from the
+    ROW-packed ticks."""
+    data = np.frombuffer(b"".join(rows), dtype=float).reshape(-1, len(RECORDED)).copy()
     out = {name: data[:, i] for i, name in enumerate(RECORDED)}
     p = rig.params
     out["omega_truth"] = p.omega_at(out["payload_kg"])
