@@ -187,10 +187,10 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
             up(k, encoder(theta_m), gauge_amp(gauge_torque)[0])  # the sensors' readings
             r = reference[k]
             t0 = clock()
-            for tick, theta_m, gauge in arrived(k):
-                if before_step(tick, r, theta_m, gauge):
-                    sensors = (theta_m, gauge)
-                    u = limit(tick, step(r, theta_m, gauge))
+            for tick, encoder_rad, gauge in arrived(k):  # not θm: the drive's is this tick's
+                if before_step(tick, r, encoder_rad, gauge):
+                    sensors = (encoder_rad, gauge)
+                    u = limit(tick, step(r, encoder_rad, gauge))
                     send(tick, u)
             step_ns[k] = clock() - t0
             if on_tick is not None:

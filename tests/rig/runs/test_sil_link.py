@@ -54,3 +54,14 @@ def test_sil_loses_and_delays_what_the_link_does_and_the_controller_copes() -> N
     assert JITTER_S / 2 < tau - tau_clean < 2 * JITTER_S
     assert abs(first_lock(metrics, "omega")["error_pct"]) < 0.3
     assert metrics["moves"][0]["overshoot_pct"] < 5.0
+
+
+def test_the_drive_and_the_trace_see_the_plants_motor_angle_not_the_sensors_that_arrived() -> None:
+    result, _ = first_move({"link.return_delay_s": 0.01})
+    theta_m, encoder = result.trace["theta_m_rad"], result.trace["encoder_rad"]
+    lsb = result.cfg["encoder"]["lsb_rad"]
+    moving = np.abs(np.diff(theta_m)) > 10 * lsb
+    assert moving.sum() > 100
+    assert np.count_nonzero(theta_m != encoder) > len(theta_m) // 2, "the encoder is quantised"
+    behind = np.abs(theta_m[5:] - encoder[5:]) > 2 * lsb  # the encoder arrives 5 ticks late
+    assert behind[moving[4:]].all()
