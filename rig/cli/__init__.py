@@ -4,3 +4,10 @@ cantools' ``subparsers``). A command raises protocol.errors.HilError for what th
 
 May import everything.
 """
+
+import os
+
+from rig.process import ONE_THREAD
+
+for _name, _value in ONE_THREAD.items():  # before any hil command loads numpy
+    os.environ.setdefault(_name, _value)

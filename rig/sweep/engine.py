@@ -15,15 +15,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from protocol.errors import ConfigError, LinkError
-from rig.process import end_with_parent
+from rig.process import ONE_THREAD, end_with_parent
 from rig.sweep import cell
 from rig.sweep.cell import STOPPED, CellJob, run_cell
 
 POLL_S = 0.2  # how often the feeding loop looks at the stop request [s]
-ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                                     "MKL_NUM_THREADS")}
-"""A cell's numerics on one thread: the BLAS's own threads would spin on the cores the other
-workers use (the results are the same)."""
 SCHEDULER_SCHEMES = ("tcp://", "tls://", "inproc://", "ucx://")
 
 
