@@ -1,5 +1,5 @@
-"""``hil sweep SCENARIO --grid KEY=V1,V2 [--grid ...]``: the scenario in SIL once per cell of the
-grid (and seed, and variant with ``--compare``), on a local pool or a Dask cluster, into a sweep
+"""hil sweep SCENARIO --grid KEY=V1,V2 [--grid ...]: the scenario in SIL once per cell of the
+grid (and seed, and variant with --compare), on a local pool or a Dask cluster, into a sweep
 folder: results.csv, sweep.json, map-*.png, report.html.
 
 Exit status: 0 every cell ran (its verdict is in the table), 2 bad input, 3 incomplete (stopped,
@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from protocol.errors import ConfigError
+from protocol.errors import MISSING, ConfigError
 from rig import config, scenario
 from rig.cli import inputs
 from rig.cli.summary import INCOMPLETE
@@ -64,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
     inputs.check_controller(scen, scen.config(cfg)["controller"], "sil")
     axes = [grid.parse_axis(item) for item in args.grid] or list(scen.sweep_axes)
     if not axes:
-        raise ConfigError("--grid", "(none)", "", f"scenario {scen.name} has no [sweep.grid]: "
-                          "give at least one --grid KEY=V1,V2,...")
+        raise ConfigError("--grid", "KEY=VALUES", MISSING, f"scenario {scen.name} has no "
+                          "[sweep.grid]: give at least one --grid KEY=V1,V2,...")
     seeds = scen.sweep_seeds if args.seeds is None else args.seeds
     if not 1 <= seeds <= 1000:
         raise ConfigError("--seeds", "N", seeds, "must be in [1, 1000]")

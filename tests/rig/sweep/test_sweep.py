@@ -102,6 +102,13 @@ def test_bad_input_is_one_line(tmp_path, capsys, args, words):
     assert code in (1, 2) and lines and words in lines[-1] and lines[-1].startswith("error: ")
 
 
+def test_a_scenario_without_a_grid_needs_one(tmp_path, capsys):
+    code = main(["sweep", "paper-nominal", "--out", str(tmp_path / "out")])
+    assert code == 2 and capsys.readouterr().err.strip() == (
+        "error: --grid: KEY=VALUES = (missing): scenario paper-nominal has no [sweep.grid]: "
+        "give at least one --grid KEY=V1,V2,...")
+
+
 def test_a_stopped_sweep_keeps_its_cells_and_writes_its_report(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli.main", "sweep", str(SHORT), "--grid",
                              "smith.tau0_s=0.42:0.52:30", "--workers", "1", "--out", "out"],
