@@ -316,6 +316,12 @@ def _arm(up: Collector, commander: Commander) -> None:
     time.sleep(0.3)
 
 
+def _interruptible() -> None:
+    """In the child before exec: Ctrl-C's default action, which a test run started in the
+    background of a shell without job control inherits as ignored (can.logger stops on it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @realtime("the log must hold 80 % of the SYNCs due in its span (500 Hz on the wall clock)")
 def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(nodes, port,
                                                                              tmp_path):
@@ -327,13 +333,19 @@ def test_can_logger_records_the_remote_rig_to_a_log_that_decodes_with_the_dbc(no
         console_bus(port).shutdown()   # the rig is up and its frames come back
         logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "zenoh", "-c",
                                    "hil/bench1", "-f", str(log)], cwd=tmp_path, env=env,
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  preexec_fn=_interruptible)
         end = time.monotonic() + 20
         while time.monotonic() < end and not (log.exists() and log.stat().st_size > 0):
             time.sleep(0.1)
         time.sleep(2.5)
         logger.send_signal(signal.SIGINT)
-        out, _ = logger.communicate(timeout=20)
+        try:
+            out, _ = logger.communicate(timeout=20)
+        except subprocess.TimeoutExpired:  # never left running: killed, and the test fails
+            logger.kill()
+            out, _ = logger.communicate()
+            pytest.fail(f"can.logger did not stop within 20 s of SIGINT; its output: {out}")
     finally:
         assert nodes.stop(gateway) == 0
         nodes.stop(emulator)
