@@ -55,13 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from rig.sweep import grid
     from rig.sweep.sweep import Sweep
 
-    path = config.locate(args.config)
-    cfg = config.load(path, args.overrides)
-    scen = scenario.load(args.scenario)
-    if not args.no_expectations:
-        scen.require_expectations("sil")
-    scen = scen.with_sets(args.overrides)
-    inputs.check_controller(scen, scen.config(cfg)["controller"], "sil")
+    cfg, scen, origins = inputs.load(args, "sil")
     axes = [grid.parse_axis(item) for item in args.grid] or list(scen.sweep_axes)
     if not axes:
         raise ConfigError("--grid", "KEY=VALUES", MISSING, f"scenario {scen.name} has no "
@@ -75,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     folder = Path(args.out) if args.out else SWEEPS / f"{scen.name}-{stamp}"
     _check_folder(folder)
-    inputs.tell(f"config {config.origin(path)}; scenario {config.origin(scen.path)}")
+    inputs.tell(origins)
     return _run(sweep, folder, cfg, args)
 
 
