@@ -7,6 +7,7 @@ tuning change or the fits run inline do not."""
 from __future__ import annotations
 
 import shutil
+import time
 from collections import deque
 from pathlib import Path
 
@@ -146,7 +147,9 @@ def record_run(folder: Path) -> None:
     """A run folder as hil run writes it, of a ControllerNode stepping on the SIL plant's sensors
     (sent as ENCODER/GAUGE frames, decoded as the node would get them) through a link delay:
     a stand-in reference, then 0, a move to 0.5 rad, one held output; its DRIVE_CMDs restamped
-    ROUND_TRIP ticks on as the gateway does, the bus log written as the gateway writes it."""
+    ROUND_TRIP ticks on as the gateway does, the bus log written as the gateway writes it. The
+    steps keep the rig's 2 ms pace, so the fit thread gets the time it has on the rig (unpaced,
+    a loaded host finished the loop with only a few fits taken)."""
     cfg = load_cfg(estimator__fit_runner="thread")
     plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
     plant.reset()
@@ -162,9 +165,11 @@ def record_run(folder: Path) -> None:
                           record=steps.write, record_event=lambda t, e: events.write((t, e)))
     frames, checker = FrameEncoder(), FrameChecker()
     line = deque([0.0] * round(LINK_DELAY_S / TS_S))
+    start = time.perf_counter()
     try:
         for n in range(round(RECORD_S / TS_S)):
             k, t = FIRST_TICK + n, n * TS_S
+            time.sleep(max(0.0, start + t - time.perf_counter()))  # the rig's pace: fits keep up
             r[0] = None if t < TAKE_OVER_S else 0.0 if t < MOVE_S else 0.5
             sensed = [frames.encode("SYNC", Tick=k),
                       frames.encode("ENCODER", ThetaM=enc.read(plant.theta_m), Tick=k % M),
