@@ -5,6 +5,8 @@ Eq. 32 (MATH.md §6, correct as printed): with L = R·G_θ, G_θ = w²/(s² + w�
     α = 2φm/π,   Kd = (ωc² − w²)/(w² ωc^α).
 
 Crossover rules: "scaled" ωc = c·ŵ (MATH.md §6 recommendation, c ≈ 1.7) or "paper" fixed ωc.
+Two tunings (:class:`Tunings`): the performance one, and the pre-lock one (MATH.md §6.1) in force
+while the model is the priors' (a larger φm and F of order 3: robust to their errors, slower).
 The analysis evaluates the *discretised* loop L(ω) = Kd·D_d(e^(jωTs))·G_θ(jω) [·M(jω)], with D_d the
 filter of :mod:`controller.fractional` and M = 1/(1 + μs)², finds every |L| = 1 crossing, and
 computes the damping ζ of the least-damped root of s² + Kd w² s^α + w² = 0 on the principal
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.optimize import brentq
@@ -88,6 +90,55 @@ class TuningRule:
         wc = self.crossover(omega_rad_s)
         alpha, kd = gains(self.phase_margin_deg, wc, omega_rad_s)
         return alpha, kd, wc
+
+
+class Gains(NamedTuple):
+    """What a tuning gives the predictor: α, Kd, and F's Tf [s] and denominator order."""
+
+    alpha: float
+    kd: float
+    filter_tf_s: float
+    filter_order: int
+
+
+@dataclass(frozen=True, slots=True)
+class Tunings:
+    """The performance tuning (hil.toml [tuning], smith.filter_tf_s, smith.filter_order) of
+    R = Kd·s^α and of F, and the pre-lock one ([tuning.prelock], scaled rule; None when
+    disabled: the paper's behaviour, the performance tuning from the start)."""
+
+    performance: TuningRule
+    performance_f: tuple[float, int]  # F's Tf [s] and order
+    prelock: TuningRule | None
+    prelock_f: tuple[float, int]
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any]) -> Tunings:
+        """Read [tuning], [tuning.prelock], smith.filter_tf_s and smith.filter_order of the
+        parsed hil.toml."""
+        perf, s = TuningRule.from_config(cfg), cfg["smith"]
+        p = cfg["tuning"]["prelock"]
+        prelock = TuningRule("scaled", float(p["phase_margin_deg"]), float(p["crossover_ratio"]),
+                             perf.paper_crossover_rad_s) if p["enabled"] else None
+        return cls(perf, (float(s["filter_tf_s"]), int(s["filter_order"])), prelock,
+                   (float(p["filter_tf_s"]), int(p["filter_order"])))
+
+    @property
+    def max_tf_s(self) -> float:
+        """The largest Tf [s] either tuning gives F (sizes the predictor's history)."""
+        if self.prelock is None:
+            return self.performance_f[0]
+        return max(self.performance_f[0], self.prelock_f[0])
+
+    def gains(self, omega_rad_s: float, identified: bool) -> Gains:
+        """The gains at ŵ [rad/s]: the performance tuning's once ``identified`` (ω and τ locked
+        since the start or the last error restart) or without a pre-lock tuning, else the
+        pre-lock one's. TuningError (a ValueError) as :meth:`TuningRule.gains`."""
+        if identified or self.prelock is None:
+            alpha, kd, _ = self.performance.gains(omega_rad_s)
+            return Gains(alpha, kd, *self.performance_f)
+        alpha, kd, _ = self.prelock.gains(omega_rad_s)
+        return Gains(alpha, kd, *self.prelock_f)
 
 
 @dataclass(frozen=True, slots=True)

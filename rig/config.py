@@ -105,18 +105,25 @@ RULES: dict[str, tuple[type, Any]] = {
     "tuning.phase_margin_deg": (float, (1.0, 179.0)),
     "tuning.crossover_ratio": (float, (1.01, 10.0)),
     "tuning.paper_crossover_rad_s": (float, POS),
+    "tuning.prelock.enabled": (bool, None),
+    "tuning.prelock.phase_margin_deg": (float, (1.0, 179.0)),
+    "tuning.prelock.crossover_ratio": (float, (1.01, 10.0)),
+    "tuning.prelock.filter_tf_s": (float, (0.001, 10.0)),
+    "tuning.prelock.filter_order": (int, (2, 3)),
     "fractional.band_low_rad_s": (float, POS),
     "fractional.band_high_rad_s": (float, POS),
     "fractional.order": (int, (1, 20)),
     "fractional.derivative_pole_rad_s": (float, POS),
     "smith.predictor": (str, ("filtered", "plain")),
     "smith.filter_tf_s": (float, POS),
+    "smith.filter_order": (int, (2, 3)),
     "smith.omega0_rad_s": (float, POS),
     "smith.tau0_s": (float, (0.0, 5.0)),
     "smith.mu0_s": (float, (0.0, 1.0)),
     "smith.k0_nm_per_rad": (float, POS),
     "smith.adaptive": (bool, None),
     "smith.max_delay_s": (float, (0.01, 10.0)),
+    "smith.transfer_s": (float, (0.0, 10.0)),
     "supervisor.rest_s": (float, (0.01, 600.0)),
     "supervisor.reference_deadband_rad": (float, NONNEG),
     "supervisor.rest_average_s": (float, (0.002, 10.0)),
@@ -247,6 +254,10 @@ def _check_together(source: str, data: dict[str, Any]) -> None:
     if ctl["kind"] == "python" and not _factory_spec(ctl["factory"]):
         raise ConfigError(source, "controller.factory", ctl["factory"],
                           'must be "package.module:callable" when controller.kind = "python"')
+    if data["tuning"]["prelock"]["enabled"] and data["smith"]["predictor"] == "plain":
+        raise ConfigError(source, "tuning.prelock.enabled", True,
+                          'needs smith.predictor = "filtered": the pre-lock tuning is robust '
+                          "through F(s), and without F its D^alpha passes the gauge noise")
     lead, most = data["link"]["playout_lead_s"], data["timing"]["set_point_max_lead_s"]
     if lead + LEAD_MARGIN_S >= most:
         raise ConfigError(source, "link.playout_lead_s", lead,

@@ -11,9 +11,9 @@ from enum import Enum
 class Trust(Enum):
     """Trust in the model the predictor uses; Kd follows it (:meth:`Supervisor._retune`)."""
 
-    NORMAL = "normal"  # full Kd of the tuning rule
-    SAFE = "safe"  # error trigger at rest, most likely a wrong τ*: Kd × error_kd_factor
-    PROVISIONAL = "provisional"  # in safe mode, τ* from stored samples: Kd × provisional factor
+    NORMAL = "normal"  # the tuning's Kd: the pre-lock one until identified, then performance
+    SAFE = "safe"  # error trigger at rest, most likely a wrong τ*: performance Kd × error_kd_factor
+    PROVISIONAL = "provisional"  # in safe mode, τ* from stored samples: × provisional factor
 
 
 class OmegaState(Enum):
@@ -32,20 +32,40 @@ class TauState(Enum):
     FROM_HISTORY = "from_history"  # started from the stored samples (error trigger, safe mode)
 
 
+IDENTIFIED = frozenset({"omega", "tau"})  # the locks that identify the model
+
+
 class ModelTrust:
-    """Safe mode (MATH.md §9.5) as a state machine over :class:`Trust`.
+    """Safe mode (MATH.md §9.5) as a state machine over :class:`Trust`, and whether the model is
+    identified (the pre-lock tuning's end, MATH.md §6.1).
 
     NORMAL → SAFE at an error trigger while r is at rest: the loop excites itself, most likely a
     wrong τ* (a delay jump; a τ* error of 0.1 s destabilises the loop at rest). SAFE → PROVISIONAL
     while a provisional τ* from stored samples is in use. Back to NORMAL at the τ lock, or at the ω
     lock after it if ŵ has not locked since the trigger (a payload change also triggers it).
+    Identified: ω and τ have both locked (retunes applied) since the start or the last error
+    trigger; until then the model is the priors' or in doubt.
     """
 
-    __slots__ = ("mode", "_omega_trusted")
+    __slots__ = ("mode", "_omega_trusted", "_locked")
 
     def __init__(self) -> None:
         self.mode = Trust.NORMAL
         self._omega_trusted = True  # ŵ locked since the last error trigger (or none yet)
+        self._locked: set[str] = set()  # "omega", "tau" applied since the start or the trigger
+
+    @property
+    def identified(self) -> bool:
+        """ω and τ locked since the start or the last error trigger."""
+        return len(self._locked) == len(IDENTIFIED)
+
+    def identified_with(self, kind: str) -> bool:
+        """Identified once the lock of ``kind`` ("omega" | "tau") is applied too."""
+        return self._locked | {kind} >= IDENTIFIED
+
+    def applied(self, kind: str) -> None:
+        """The lock of ``kind`` ("omega" | "tau") was applied to the predictor."""
+        self._locked.add(kind)
 
     @property
     def safe(self) -> bool:
@@ -55,6 +75,7 @@ class ModelTrust:
     def error_trigger(self, at_rest: bool) -> None:
         """A prediction-error restart; ``at_rest``: r was at rest."""
         self._omega_trusted = False
+        self._locked.clear()
         if at_rest:
             self.mode = Trust.SAFE
 

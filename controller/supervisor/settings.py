@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from controller.identify import IdentifySettings
-from controller.tuning import TuningRule
+from controller.tuning import Tunings
 
 
 class Retunable(Protocol):
@@ -19,7 +19,8 @@ class Retunable(Protocol):
     prediction_error: float
 
     def retune(
-        self, omega: float, tau: float, mu: float, kd: float, alpha: float, k: float | None = None
+        self, omega: float, tau: float, mu: float, kd: float, alpha: float, k: float | None = None,
+        tf: float | None = None, order: int | None = None,
     ) -> None: ...
 
 
@@ -60,20 +61,20 @@ class SupervisorSettings:
 
     identify: IdentifySettings
     policy: RestartPolicy
-    tuning: TuningRule
+    tuning: Tunings
     oe_max_rel_residual: float
     oe_history_transient_s: float
     adaptive: bool
 
     @classmethod
     def from_config(cls, cfg: dict[str, Any], ts_s: float | None = None) -> SupervisorSettings:
-        """[estimator], [sentinel.*], [supervisor], [tuning], smith.adaptive; Ts [s] defaults to
-        the rig tick."""
+        """[estimator], [sentinel.*], [supervisor], [tuning] (and [tuning.prelock],
+        smith.filter_tf_s), smith.adaptive; Ts [s] defaults to the rig tick."""
         extra = {} if ts_s is None else {"ts_s": ts_s}
         return cls(
             identify=IdentifySettings.from_config(cfg, **extra),
             policy=RestartPolicy.from_config(cfg),
-            tuning=TuningRule.from_config(cfg),
+            tuning=Tunings.from_config(cfg),
             oe_max_rel_residual=float(cfg["estimator"]["oe_max_rel_residual"]),
             oe_history_transient_s=float(cfg["estimator"]["oe_history_transient_s"]),
             adaptive=bool(cfg["smith"]["adaptive"]),

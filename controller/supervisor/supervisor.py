@@ -91,6 +91,13 @@ class Supervisor:
         return self._trust.mode is Trust.PROVISIONAL
 
     @property
+    def prelock(self) -> bool:
+        """The pre-lock tuning is in force (MATH.md §6.1): enabled, not in safe mode, and ω and τ
+        not both locked since the start or the last error restart."""
+        return (self.settings.tuning.prelock is not None and not self._trust.identified
+                and self._trust.mode is Trust.NORMAL)
+
+    @property
     def omega_locked(self) -> bool:
         """ω locked since the last restart."""
         return self._omega.locked
@@ -255,8 +262,8 @@ class Supervisor:
         if self._tau.starts_from_history and len(self._history) > 0:
             self._start_from_history(after_error=True)
         self._trust.error_trigger(at_rest)
-        if at_rest:
-            self._retune()
+        if at_rest or self.settings.tuning.prelock is not None:
+            self._retune()  # safe mode's Kd, or in motion the pre-lock tuning until both relock
 
     # ---------------------------------------------------------------- locks and retune
 
@@ -281,14 +288,19 @@ class Supervisor:
                    omega=omega, k=k)
 
     def _lock(self, event: dict[str, Any], **new: float) -> None:
-        """Record a lock event and retune with its values."""
+        """Record a lock event and retune with its values: with the performance tuning once ω and
+        τ are both identified (MATH.md §6.1)."""
+        kind = event["kind"]
         event["onset_tick"] = self.onset_tick
-        event["applied"] = self._retune(**new)
+        event["applied"] = applied = self._retune(self._trust.identified_with(kind), **new)
+        if applied:
+            self._trust.applied(kind)
         _append(self.lock_events, event)
 
-    def _retune(self, **new: float) -> bool:
-        """Retune (:class:`Retuner`); on success re-aim and hold off the error detector."""
-        omega = self._retuner.retune(self._trust.mode, **new)
+    def _retune(self, identified: bool = False, **new: float) -> bool:
+        """Retune (:class:`Retuner`; the pre-lock tuning unless ``identified``); on success
+        re-aim and hold off the error detector."""
+        omega = self._retuner.retune(self._trust.mode, identified, **new)
         if omega is None:
             return False
         self._detector.set_omega(omega)

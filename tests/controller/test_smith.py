@@ -169,6 +169,33 @@ def test_retune_mid_motion_keeps_this_sample_command() -> None:
     assert u_new[k_retune + 1] != u_ref[k_retune + 1]  # the new parameters act from then on
 
 
+def test_a_change_of_alpha_and_tf_mid_motion_is_bumpless_with_the_transfer() -> None:
+    """Pre-lock → performance tuning mid-move (MATH.md §6.1): a new α rebuilds D^α at rest. The
+    transfer keeps this sample's θm* and lets the difference decay; without it θm* jumps by the
+    old D^α output. What is left is the new D^α's start without memory (a 4 mrad step here)."""
+    k_retune = round(0.9 / TS)
+    alpha, kd = gains(110.0, 1.5 * W, W)
+
+    def run(transfer_s: float, retune: bool) -> tuple[SmithPredictor, np.ndarray]:
+        sp = SmithPredictor(TS, "filtered", 0.4, W, TAU, MU, K, kd, alpha, DEFAULTS, 1.5,
+                            transfer_s=transfer_s)
+
+        def hook(k: int, s: SmithPredictor) -> None:
+            if retune and k == k_retune:
+                s.retune(W, TAU, MU, *gains(80.0, 1.7 * W, W)[::-1], tf=TF)
+
+        return sp, simulate(sp, Plant(chi=0.2), 0.5, 1.2, hook)[1]
+
+    _, u_ref = run(0.2, retune=False)
+    _, u_jump = run(0.0, retune=True)
+    sp, u_new = run(0.2, retune=True)
+    assert (sp.params.alpha, sp.filter_tf_s) == (pytest.approx(80.0 / 90.0), TF)
+    jump = abs(u_jump[k_retune] - u_ref[k_retune])
+    assert jump > 10.0 * np.max(np.abs(np.diff(u_ref[k_retune - 50:k_retune])))
+    assert u_new[k_retune] == pytest.approx(u_ref[k_retune], abs=1e-12)
+    assert np.max(np.abs(np.diff(u_new[k_retune:]))) < 0.5 * jump
+
+
 def test_retune_before_motion_equals_a_controller_built_with_the_new_model() -> None:
     k_retune = round(0.5 / TS)
     alpha, kd = gains(80.0, 1.7 * W, W)

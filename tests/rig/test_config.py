@@ -55,3 +55,9 @@ def test_the_playout_lead_must_leave_two_ticks_below_the_drives_limit():
     config.load(overrides=["link.playout_lead_s=0.99", "timing.set_point_max_lead_s=1.0"])
     with pytest.raises(ConfigError, match="link.playout_lead_s"):
         config.load(overrides=["link.playout_lead_s=0.998", "timing.set_point_max_lead_s=1.0"])
+
+
+def test_the_prelock_tuning_needs_the_filtered_predictor():
+    config.load(overrides=["smith.predictor=plain", "tuning.prelock.enabled=false"])
+    with pytest.raises(ConfigError, match="tuning.prelock.enabled"):
+        config.load(overrides=["smith.predictor=plain"])

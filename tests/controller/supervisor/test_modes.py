@@ -47,6 +47,8 @@ class Params:
     k_nm_per_rad: float = 1.66
     alpha: float = 0.9
     kd: float = 0.1
+    filter_tf_s: float = 0.1
+    filter_order: int = 2
 
 
 class FakePredictor:
@@ -59,10 +61,11 @@ class FakePredictor:
         self.calls: list[tuple[float, ...]] = []
 
     def retune(self, omega: float, tau: float, mu: float, kd: float, alpha: float,
-               k: float | None = None) -> None:
+               k: float | None = None, tf: float | None = None,
+               order: int | None = None) -> None:
         if tau > self.max_delay_s:
             raise ValueError("tau out of range")
-        self.calls.append((omega, tau, mu, kd, alpha, k))
+        self.calls.append((omega, tau, mu, kd, alpha, k, tf, order))
 
 
 @pytest.fixture(scope="module")
@@ -74,23 +77,24 @@ def settings() -> SupervisorSettings:
 def test_kd_follows_the_trust_mode(settings: SupervisorSettings) -> None:
     smith = FakePredictor()
     retuner = Retuner(smith, settings)
-    alpha, kd, _ = settings.tuning.gains(11.0)
+    alpha, kd, tf, order = settings.tuning.gains(11.0, identified=True)
     for trust, factor in ((Trust.NORMAL, 1.0), (Trust.SAFE, 0.1), (Trust.PROVISIONAL, 0.5)):
-        assert retuner.retune(trust, omega=11.0, k=1.7) == 11.0
-        assert smith.calls[-1] == (11.0, 0.5, 0.03, pytest.approx(factor * kd), alpha, 1.7)
-    assert retuner.retune(Trust.NORMAL, tau=0.56, mu=0.028) == 11.5  # ŵ as in use
+        assert retuner.retune(trust, True, omega=11.0, k=1.7) == 11.0
+        assert smith.calls[-1] == (11.0, 0.5, 0.03, pytest.approx(factor * kd), alpha, 1.7, tf,
+                                   order)
+    assert retuner.retune(Trust.NORMAL, True, tau=0.56, mu=0.028) == 11.5  # ŵ as in use
     assert smith.calls[-1][:3] == (11.5, 0.56, 0.028) and retuner.errors == 0
 
 
 def test_a_refused_retune_keeps_the_model_and_counts(settings: SupervisorSettings) -> None:
     smith = FakePredictor(max_delay_s=1.0)
     retuner = Retuner(smith, settings)
-    assert retuner.retune(Trust.NORMAL, tau=1.2) is None
+    assert retuner.retune(Trust.NORMAL, True, tau=1.2) is None
     assert smith.calls == [] and retuner.errors == 1
 
 
 def test_nothing_is_retuned_without_adaptation(settings: SupervisorSettings) -> None:
     smith = FakePredictor()
     retuner = Retuner(smith, replace(settings, adaptive=False))
-    assert retuner.retune(Trust.NORMAL, omega=11.0) is None
+    assert retuner.retune(Trust.NORMAL, True, omega=11.0) is None
     assert smith.calls == []
