@@ -15,6 +15,7 @@ rad·s^(−α). The per-sample path uses plain Python floats only.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -166,6 +167,17 @@ class FractionalDerivative:
         n = len(self._sections)
         self._s1 = [0.0] * n
         self._s2 = [0.0] * n
+
+    def peek(self, x: float) -> float:
+        """The output :meth:`update` would give for the input x now, the memory untouched."""
+        return copy.deepcopy(self).update(x)
+
+    def replay(self, xs: Any) -> None:
+        """Memory after the input history ``xs`` (oldest first), from rest at its first sample:
+        a filter built mid-run starts as if it had run over that history."""
+        self.reset_to(float(xs[0]))
+        for x in xs[1:]:
+            self.update(float(x))
 
     def shift_memory(self, dx: float) -> None:
         """Add a jump dx of the input to the memory, so that the jump produces no output kick.

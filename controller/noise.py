@@ -9,7 +9,7 @@ matters (far above ωc) the loop is open, so white noise of std σ gives u an rm
 MATH.md's biproper F has the high-frequency gain b2/Tf² = (1 − Re c)/(w*Tf)², which swings with
 the phase w*τ* of c (G spans two decades over τ* in 0.3–1 s): a gauge noise the estimators
 tolerate can then jitter θm* beyond the drive's following error bound. When σ̂·G exceeds the
-budget, F gets the pole p of :func:`controller.smith.filter_f_discrete`, the
+budget, F gets the pole p of :mod:`controller.filter_f`, the
 highest one that meets it (never below the floor): F(0) = 1 and F(jw*) = e^(jw*τ*) still hold,
 and the set-point response (eq. 30) does not depend on F. Within the budget F stays biproper.
 """
@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.filter_f import filter_f_response
 from controller.fractional import FractionalDerivative
 
 GRID_POINTS = 256  # midpoints of [0, π] in θ = ωTs for G
@@ -70,11 +71,10 @@ class GaugeNoise:
 @dataclass(frozen=True, slots=True)
 class NoiseBudget:
     """hil.toml [smith]: the rms of θm* [rad] the gauge noise may cause, the roll-off floor
-    [rad/s], F's Tf [s] and the averaging time of σ̂ [s]; ``rolloff`` picks F's pole."""
+    [rad/s] and the averaging time of σ̂ [s]; ``rolloff`` picks F's pole."""
 
     output_max_rad: float
     rolloff_min_rad_s: float
-    filter_tf_s: float
     average_s: float
 
     @classmethod
@@ -82,27 +82,31 @@ class NoiseBudget:
         """Read hil.toml [smith]."""
         s = cfg["smith"]
         return cls(float(s["output_noise_max_rad"]), float(s["filter_rolloff_min_rad_s"]),
-                   float(s["filter_tf_s"]), float(s["gauge_noise_average_s"]))
+                   float(s["gauge_noise_average_s"]))
+
+    def rolloff_for(self, noise: GaugeNoise | None, dalpha: FractionalDerivative,
+                    p: Any, tau_s: float) -> float:
+        """:meth:`rolloff` for the noise estimate so far (None: 0) and the predictor's
+        :class:`controller.model.ModelParams` p with τ* = d·Ts [s]."""
+        if noise is None:
+            return 0.0
+        return self.rolloff(noise.std_nm, dalpha, p.kd, p.k_nm_per_rad, p.omega_rad_s, tau_s,
+                            p.filter_tf_s, p.filter_order)
 
     def rolloff(self, sigma_nm: float, dalpha: FractionalDerivative, kd: float, k: float,
-                omega_rad_s: float, tau_s: float) -> float:
+                omega_rad_s: float, tau_s: float, tf_s: float, order: int) -> float:
         """F's roll-off pole [rad/s] for σ̂ [N·m] and the model in use (D^α, Kd, k̂ [N·m/rad],
-        w* [rad/s], τ* = d·Ts [s]): 0 (none) when σ̂·G is within the budget or σ̂ unknown."""
+        w* [rad/s], τ* = d·Ts [s], F's Tf [s] and order n): 0 (none) when σ̂·G is within the
+        budget or σ̂ unknown."""
         if not (self.output_max_rad > 0.0 and sigma_nm > 0.0):
             return 0.0
-        from controller.smith import filter_f_continuous  # lazy: smith imports this module
-
         ts = dalpha.ts_s
         theta = (np.arange(GRID_POINTS) + 0.5) * (math.pi / GRID_POINTS)
         d2 = np.abs(kd / k * dalpha.frequency_response(theta / ts)) ** 2
         s = 1j * (omega_rad_s / math.tan(0.5 * omega_rad_s * ts)) * np.tan(0.5 * theta)
-        tf = self.filter_tf_s
 
         def rms(pole: float) -> float:  # σ̂·G with F's pole p (0: none), F by Tustin at w*
-            b2, b1 = filter_f_continuous(omega_rad_s, tau_s, tf, pole)
-            f = (b2 * s * s + b1 * s + 1.0) / (tf * s + 1.0) ** 2
-            if pole > 0.0:
-                f = f / (s / pole + 1.0)
+            f = filter_f_response(s, omega_rad_s, tau_s, tf_s, order, pole)
             return sigma_nm * math.sqrt(float(np.mean(d2 * np.abs(f) ** 2)))
 
         if rms(0.0) <= self.output_max_rad:

@@ -7,16 +7,19 @@
 G* = G_θ*·M*, G_θ* = w*²/(s² + w*²), M* = 1/(1 + μ*s)², discretised exactly (ZOH of u, matrix
 exponential) in the physical state x = [θm, θ̇m, θt, θ̇t], so the state stays meaningful across a
 retune. The delayed output is read from the stored history of the undelayed model, y_d[k] = y0[k−d],
-d = round(τ*/Ts) (§7 notes i, iv). F = (b2 s² + b1 s + 1)/((Tf s + 1)²(s/p + 1)) with F(0) = 1
-and F(±jw*) = e^(±jw*·d·Ts) (c = e^(jwτ)(1 + jTf w)²(1 + jw/p), b2 = (1 − Re c)/w², b1 = Im c/w),
-discretised by Tustin prewarped at w*, so the discrete loop cancels the model poles e^(±jw*Ts)
-exactly. F is MATH.md's biproper one (no pole p) unless the gauge noise it would pass to u
-exceeds the budget of :class:`controller.noise.NoiseBudget`: then each (re)design gives it the
-roll-off pole p that meets it, from the gauge noise estimated so far (:class:`GaugeNoise`).
+d = round(τ*/Ts) (§7 notes i, iv). F (:mod:`controller.filter_f`) has F(0) = 1 and
+F(±jw*) = e^(±jw*·d·Ts); its Tf and order n come with each tuning (n = 3 for the pre-lock one,
+docs/prelock.md), and each (re)design gives it the roll-off pole that keeps the gauge noise in θm*
+within budget (:class:`controller.noise.NoiseBudget`, from the noise estimated so far), if needed.
 
-Retunes are applied at the start of the next sample and are bumpless (§7 note ii): F is re-run over
-the stored e history recomputed with the new d and k̂, and the jump in the D^α input Kd·ŷ is added
-to D^α's memory. The first sample starts everything at rest at the measured θm (§7 note iii).
+While the pre-lock tuning is in force its set point goes through a reference model
+(:mod:`controller.reference`): u = u_m − Kd·D^α[ŷ − y_m], else u = r − Kd·D^α[ŷ].
+
+Retunes are applied at the start of the next sample and are bumpless (§7 note ii): F is re-run
+over the stored e history recomputed with the new d and k̂, and the jump of D^α's input is added to
+its memory. A new α or reference model needs a new D^α: it is run over the history of its input
+(ŷ, y_m as if it had been in use), and what is left of the jump in θm* decays with ``transfer_s``
+(docs/prelock.md). The first sample starts everything at rest at the measured θm (§7 note iii).
 Units: angles [rad], Γ̂ [N·m], k̂ [N·m/rad], w* [rad/s], τ*, μ*, Tf, Ts [s]. ``step`` is O(1) in
 plain floats; ``retune`` costs O(history) when applied.
 """
@@ -24,141 +27,73 @@ plain floats; ``retune`` costs O(history) when applied.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import linalg, signal
 
+from controller.filter_f import (
+    PASS_THROUGH,
+    direct_form,
+    filter_f_discrete,
+    refiltered_state,
+    rest_state,
+)
 from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
+from controller.model import ModelParams, ZohModel, check_params, model_zoh
 from controller.noise import GaugeNoise, NoiseBudget
-from controller.tuning import TuningRule
+from controller.reference import reference_model
+from controller.tuning import Tunings
 
 PREDICTORS = ("filtered", "plain")
 F_HISTORY_TC = 20.0  # F is re-run over this many Tf of history on a retune
 
 
-@dataclass(frozen=True, slots=True)
-class ModelParams:
-    """Predictor model and controller gains: w* [rad/s], τ*, μ* [s], k̂ [N·m/rad], Kd, α."""
-
-    omega_rad_s: float
-    tau_s: float
-    mu_s: float
-    k_nm_per_rad: float
-    kd: float
-    alpha: float
-
-
-def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]:
-    """Exact ZOH discretisation of G_θ*·M* in x = [θm, θ̇m, θt, θ̇t], input u held over Ts.
-
-    Returns the entries of [Ad | Bd] that are not structurally zero, row by row, as Python floats
-    (numpy scalars would make every per-tick operation on the model state several times slower):
-    (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3).
-    """
-    w2 = omega_rad_s * omega_rad_s
-    m = np.zeros((5, 5))
-    m[0, 1] = 1.0
-    m[1, 0] = -1.0 / mu_s**2
-    m[1, 1] = -2.0 / mu_s
-    m[1, 4] = 1.0 / mu_s**2
-    m[2, 3] = 1.0
-    m[3, 0] = w2
-    m[3, 2] = -w2
-    e = linalg.expm(m * ts_s).tolist()
-    return (
-        e[0][0], e[0][1], e[0][4],
-        e[1][0], e[1][1], e[1][4],
-        e[2][0], e[2][1], e[2][2], e[2][3], e[2][4],
-        e[3][0], e[3][1], e[3][2], e[3][3], e[3][4],
-    )
-
-
-def filter_f_continuous(omega_rad_s: float, tau_s: float, tf_s: float,
-                        rolloff_rad_s: float = 0.0) -> tuple[float, float]:
-    """(b2, b1) of F = (b2 s² + b1 s + 1)/((Tf s + 1)²(s/p + 1)) with F(jw) = e^(jwτ); p =
-    ``rolloff_rad_s`` [rad/s], 0 = no roll-off pole."""
-    c = complex(math.cos(omega_rad_s * tau_s), math.sin(omega_rad_s * tau_s))
-    c *= complex(1.0, tf_s * omega_rad_s) ** 2
-    if rolloff_rad_s > 0.0:
-        c *= complex(1.0, omega_rad_s / rolloff_rad_s)
-    return (1.0 - c.real) / omega_rad_s**2, c.imag / omega_rad_s
-
-
-def filter_f_discrete(
-    omega_rad_s: float, tau_s: float, tf_s: float, ts_s: float, rolloff_rad_s: float = 0.0
-) -> tuple[np.ndarray, np.ndarray]:
-    """(b, a) in z⁻¹ of F by Tustin prewarped at w, so F_d(e^(jwTs)) = e^(jwτ), F_d(1) = 1;
-    third order with the roll-off pole p = ``rolloff_rad_s`` > 0 [rad/s], else second order."""
-    b2, b1 = filter_f_continuous(omega_rad_s, tau_s, tf_s, rolloff_rad_s)
-    kk = omega_rad_s / math.tan(0.5 * omega_rad_s * ts_s)
-    dm = np.array([1.0, -1.0])  # 1 − z⁻¹
-    dp = np.array([1.0, 1.0])  # 1 + z⁻¹
-    num = (b2 * kk * kk * np.convolve(dm, dm) + b1 * kk * np.convolve(dm, dp)
-           + np.convolve(dp, dp))
-    den1 = tf_s * kk * dm + dp
-    den = np.convolve(den1, den1)
-    if rolloff_rad_s > 0.0:
-        num = np.convolve(num, dp)
-        den = np.convolve(den, kk / rolloff_rad_s * dm + dp)
-    return num / den[0], den / den[0]
-
-
-class SmithPredictor:
+class SmithPredictor(ZohModel):
     """Smith predictor + Kd·D^α; ``step(r, theta_m, gauge) -> theta_m_ref`` per tick [rad]."""
 
     __slots__ = (
-        "ts_s", "predictor", "filter_tf_s", "filter_rolloff_rad_s", "fractional", "max_delay_s",
-        "params", "noise_budget", "gauge_noise", "_ad", "_d", "_inv_k", "_kd", "_fb", "_fs1",
-        "_fs2", "_fs3", "_dalpha",
-        "_x0", "_x1", "_x2", "_x3", "_y0h", "_th", "_gh", "_i", "_n", "_ne", "_pending",
+        "ts_s", "predictor", "fractional", "max_delay_s", "params", "_transfer_gain",
+        "filter_rolloff_rad_s", "noise_budget", "gauge_noise",
+        "_d", "_inv_k", "_kd", "_fb", "_fs1", "_fs2", "_fs3", "_fs4", "_dalpha", "_transfer",
+        "_y0h", "_th", "_gh", "_i", "_n", "_ne", "_pending", "_ref",
         "_started", "y_meas", "y_hat", "prediction_error", "u",
     )
 
-    def __init__(
-        self,
-        ts_s: float,
-        predictor: str,
-        filter_tf_s: float,
-        omega_rad_s: float,
-        tau_s: float,
-        mu_s: float,
-        k_nm_per_rad: float,
-        kd: float,
-        alpha: float,
-        fractional: FractionalSettings,
-        max_delay_s: float,
-        noise_budget: NoiseBudget | None = None,
-    ) -> None:
-        """Ts [s]; predictor "filtered" | "plain"; Tf [s]; initial model and gains (see
-        :class:`ModelParams`); D^α band limits; max_delay_s [s] sizes the history (τ* ≤ it);
-        noise_budget: F's roll-off for the gauge noise (None: F stays biproper)."""
+    def __init__(self, ts_s: float, predictor: str, initial: ModelParams,
+                 fractional: FractionalSettings, max_delay_s: float, *,
+                 max_filter_tf_s: float | None = None, transfer_s: float = 0.0,
+                 noise_budget: NoiseBudget | None = None) -> None:
+        """Ts [s]; predictor "filtered" | "plain"; the initial model, gains and F; D^α band
+        limits; max_delay_s [s] sizes the history (τ* ≤ it), as max_filter_tf_s [s] (default the
+        initial Tf) does for a retune's Tf; transfer_s [s]: time constant of the bumpless
+        transfer at a change of α (0: none, the jump is left in θm*); noise_budget: F's roll-off
+        for the gauge noise (None: no roll-off pole)."""
         if predictor not in PREDICTORS:
             raise ValueError(f"smith: predictor = {predictor!r}: must be one of {PREDICTORS}")
         if not ts_s > 0.0:
             raise ValueError(f"smith: ts_s = {ts_s}: must be > 0")
-        if not filter_tf_s > 0.0:
-            raise ValueError(f"smith: filter_tf_s = {filter_tf_s}: must be > 0")
-        if not max_delay_s >= 0.0:
-            raise ValueError(f"smith: max_delay_s = {max_delay_s}: must be >= 0")
+        for name, value in (("max_delay_s", max_delay_s), ("transfer_s", transfer_s)):
+            if not value >= 0.0:
+                raise ValueError(f"smith: {name} = {value}: must be >= 0")
         self.ts_s = float(ts_s)
         self.predictor = predictor
-        self.filter_tf_s = float(filter_tf_s)
+        self.fractional = fractional
+        self.max_delay_s = float(max_delay_s)
         self.filter_rolloff_rad_s = 0.0  # F's roll-off pole in use [rad/s] (0: none)
         self.noise_budget = noise_budget
         self.gauge_noise = None if noise_budget is None else GaugeNoise(ts_s,
                                                                         noise_budget.average_s)
-        self.fractional = fractional
-        self.max_delay_s = float(max_delay_s)
-        self._ne = int(math.ceil(F_HISTORY_TC * filter_tf_s / ts_s))
+        max_tf = float(initial.filter_tf_s if max_filter_tf_s is None else max_filter_tf_s)
+        self._ne = int(math.ceil(F_HISTORY_TC * max_tf / ts_s))
         self._n = int(round(max_delay_s / ts_s)) + self._ne + 2
-        p = ModelParams(omega_rad_s, tau_s, mu_s, k_nm_per_rad, kd, alpha)
-        self._check(p)
-        self.params = p
-        self._dalpha = FractionalDerivative.from_settings(alpha, ts_s, fractional)
-        self._set_model(p)
-        self._fs1 = self._fs2 = self._fs3 = 0.0
+        self._transfer = 0.0
+        self._transfer_gain = math.exp(-ts_s / transfer_s) if transfer_s > 0.0 else 0.0
+        self._check(initial, max_tf)
+        self.params = initial
+        self._dalpha = FractionalDerivative.from_settings(initial.alpha, ts_s, fractional)
+        self._set_model(initial)
+        self._ref = reference_model(initial, self._ad, (0.0,) * 4, self.ts_s, fractional)
+        self._fs1 = self._fs2 = self._fs3 = self._fs4 = 0.0
         self._pending: ModelParams | None = None
         self._started = False
         self.y_meas = self.y_hat = self.prediction_error = self.u = math.nan
@@ -166,27 +101,21 @@ class SmithPredictor:
     @classmethod
     def from_config(cls, cfg: dict[str, Any], ts_s: float | None = None) -> SmithPredictor:
         """Build from hil.toml [smith], [tuning], [fractional]; Ts [s] defaults to the rig tick.
-
-        The history size is smith.max_delay_s if present, else estimator.tau_max_s.
+        It starts with the pre-lock tuning ([tuning.prelock]) if enabled, else the performance
+        one. The history size is smith.max_delay_s if present, else estimator.tau_max_s.
         """
         s = cfg["smith"]
         omega = float(s["omega0_rad_s"])
-        alpha, kd, _ = TuningRule.from_config(cfg).gains(omega)
+        tunings = Tunings.from_config(cfg)
+        gains = tunings.gains(omega, identified=False)
         max_delay = s.get("max_delay_s", cfg["estimator"]["tau_max_s"])
-        return cls(
-            ts_s=resolve_ts(ts_s),
-            predictor=str(s["predictor"]),
-            filter_tf_s=float(s["filter_tf_s"]),
-            omega_rad_s=omega,
-            tau_s=float(s["tau0_s"]),
-            mu_s=float(s["mu0_s"]),
-            k_nm_per_rad=float(s["k0_nm_per_rad"]),
-            kd=kd,
-            alpha=alpha,
-            fractional=FractionalSettings.from_config(cfg),
-            max_delay_s=float(max_delay),
-            noise_budget=NoiseBudget.from_config(cfg),
-        )
+        initial = ModelParams(omega, float(s["tau0_s"]), float(s["mu0_s"]),
+                              float(s["k0_nm_per_rad"]), gains.kd, gains.alpha,
+                              gains.filter_tf_s, gains.filter_order, gains.reference)
+        return cls(resolve_ts(ts_s), str(s["predictor"]), initial,
+                   FractionalSettings.from_config(cfg), float(max_delay),
+                   max_filter_tf_s=tunings.max_tf_s, transfer_s=float(s["transfer_s"]),
+                   noise_budget=NoiseBudget.from_config(cfg))
 
     # ---------------------------------------------------------------- configuration
 
@@ -195,59 +124,47 @@ class SmithPredictor:
         """The integer model delay d = round(τ*/Ts) in use."""
         return self._d
 
-    def _check(self, p: ModelParams) -> None:
-        """Raise ValueError naming the offending parameter."""
-        if not p.omega_rad_s > 0.0:
-            raise ValueError(f"smith: omega_rad_s = {p.omega_rad_s}: must be > 0")
-        if not 0.0 <= p.tau_s <= self.max_delay_s + 0.5 * self.ts_s:
-            raise ValueError(
-                f"smith: tau_s = {p.tau_s}: must be in [0, max_delay_s = {self.max_delay_s}]"
-            )
-        if not p.mu_s > 0.0:
-            raise ValueError(f"smith: mu_s = {p.mu_s}: must be > 0")
-        if p.k_nm_per_rad == 0.0 or not math.isfinite(p.k_nm_per_rad):
-            raise ValueError(f"smith: k_nm_per_rad = {p.k_nm_per_rad}: must be finite, non-zero")
-        if not p.kd >= 0.0:
-            raise ValueError(f"smith: kd = {p.kd}: must be >= 0")
-        if not 0.0 < p.alpha < 2.0:
-            raise ValueError(f"smith: alpha = {p.alpha}: must be in (0, 2)")
+    @property
+    def filter_tf_s(self) -> float:
+        """Tf [s] of F in use."""
+        return self.params.filter_tf_s
+
+    def _check(self, p: ModelParams, max_tf_s: float | None = None) -> None:
+        """Raise ValueError naming the offending parameter (Tf up to max_tf_s [s], default the
+        history's)."""
+        most = self._ne * self.ts_s / F_HISTORY_TC if max_tf_s is None else max_tf_s
+        check_params(p, self.max_delay_s, self.ts_s, most * (1.0 + 1e-9))
 
     def _set_model(self, p: ModelParams) -> None:
-        """Install model, delay, gauge gain, Kd and F for p (states untouched)."""
+        """Install model, delay, gauge gain, Kd and F for p with the D^α in use (states
+        untouched)."""
         self._ad = model_zoh(p.omega_rad_s, p.mu_s, self.ts_s)
         self._d = int(round(p.tau_s / self.ts_s))
         self._inv_k = 1.0 / p.k_nm_per_rad
         self._kd = p.kd
         if self.predictor == "filtered":
-            self.filter_rolloff_rad_s = self._rolloff(p)
-            b, a = filter_f_discrete(p.omega_rad_s, self._d * self.ts_s, self.filter_tf_s,
-                                     self.ts_s, self.filter_rolloff_rad_s)
-            b, a = np.pad(b, (0, 4 - len(b))), np.pad(a, (0, 4 - len(a)))
-            self._fb = tuple(float(x) for x in (*b, *a[1:]))
+            tau = self._d * self.ts_s
+            self.filter_rolloff_rad_s = (0.0 if self.noise_budget is None else
+                                         self.noise_budget.rolloff_for(self.gauge_noise,
+                                                                       self._dalpha, p, tau))
+            self._fb = direct_form(*filter_f_discrete(p.omega_rad_s, tau, p.filter_tf_s,
+                                                      self.ts_s, p.filter_order,
+                                                      self.filter_rolloff_rad_s))
         else:
-            self._fb = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self._fb = PASS_THROUGH
 
-    def _rolloff(self, p: ModelParams) -> float:
-        """F's roll-off pole [rad/s] for p and the gauge noise seen so far (0: none)."""
-        if self.noise_budget is None or self.gauge_noise is None:
-            return 0.0
-        return self.noise_budget.rolloff(self.gauge_noise.std_nm, self._dalpha, p.kd,
-                                         p.k_nm_per_rad, p.omega_rad_s, self._d * self.ts_s)
-
-    def retune(
-        self,
-        omega: float,
-        tau: float,
-        mu: float,
-        kd: float,
-        alpha: float,
-        k: float | None = None,
-    ) -> None:
-        """Request new w* [rad/s], τ* [s], μ* [s], Kd, α (and k̂ [N·m/rad]); applied bumplessly
-        at the start of the next :meth:`step`. A change of α rebuilds D^α at rest: its memory is
-        lost, a kick of the size of the D^α output just before (≈ 1e-3 rad at rest)."""
-        kk = self.params.k_nm_per_rad if k is None else k
-        p = ModelParams(float(omega), float(tau), float(mu), float(kk), float(kd), float(alpha))
+    def retune(self, omega: float, tau: float, mu: float, kd: float, alpha: float,
+               k: float | None = None, tf: float | None = None, order: int | None = None,
+               reference: tuple[float, float] | None = None) -> None:
+        """Request new w* [rad/s], τ* [s], μ* [s], Kd, α (and k̂ [N·m/rad], F's Tf [s] and
+        order, the reference model's (α, Kd) or None for none); applied bumplessly at the start
+        of the next :meth:`step` (:meth:`_apply_retune`)."""
+        old = self.params
+        ref = None if reference is None else (float(reference[0]), float(reference[1]))
+        p = ModelParams(float(omega), float(tau), float(mu),
+                        float(old.k_nm_per_rad if k is None else k), float(kd), float(alpha),
+                        old.filter_tf_s if tf is None else float(tf),
+                        old.filter_order if order is None else int(order), ref)
         self._check(p)
         self._pending = p
 
@@ -263,16 +180,14 @@ class SmithPredictor:
         self._gh = [float(gauge_nm)] * n
         self._i = 0
         e = theta_m_rad - gauge_nm * self._inv_k - theta_m_rad
-        self._f_rest(e)
-        self._dalpha.reset_to(self._kd * (theta_m_rad + e))
+        self._fs1, self._fs2, self._fs3, self._fs4 = rest_state(self._fb, e)  # F(1) = 1
+        y_m = 0.0
+        if self._ref is not None:
+            self._ref = reference_model(self.params, self._ad, self.state, self.ts_s,
+                                        self.fractional)
+            y_m = theta_m_rad
+        self._dalpha.reset_to(self._kd * (theta_m_rad + e - y_m))
         self._started = True
-
-    def _f_rest(self, e: float) -> None:
-        """F state at rest for a constant input e (output e, since F(1) = 1)."""
-        b0, b1, b2, b3, a1, a2, a3 = self._fb
-        self._fs3 = b3 * e - a3 * e
-        self._fs2 = b2 * e - a2 * e + self._fs3
-        self._fs1 = b1 * e - a1 * e + self._fs2
 
     def step(self, r_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
         """One tick: set point r [rad], encoder θm [rad], gauge Γ̂ [N·m] -> θm* [rad]."""
@@ -290,13 +205,22 @@ class SmithPredictor:
         self._th[i] = theta_m_rad
         self._gh[i] = gauge_nm
         e = y_meas - self._y0h[i - self._d]  # negative index wraps: ring buffer
-        b0, b1, b2, b3, a1, a2, a3 = self._fb
+        b0, b1, b2, b3, b4, a1, a2, a3, a4 = self._fb
         f = b0 * e + self._fs1
         self._fs1 = b1 * e - a1 * f + self._fs2
         self._fs2 = b2 * e - a2 * f + self._fs3
-        self._fs3 = b3 * e - a3 * f
+        self._fs3 = b3 * e - a3 * f + self._fs4
+        self._fs4 = b4 * e - a4 * f
         y_hat = y0 + f
-        u = r_rad - self._dalpha.update(self._kd * y_hat)
+        ref = self._ref
+        if ref is None:
+            u = r_rad - self._dalpha.update(self._kd * y_hat)
+        else:
+            x = self._kd * (y_hat - ref._x2)  # y_m this sample, before the model steps
+            u = ref.step(r_rad) - self._dalpha.update(x)
+        if self._transfer:
+            u -= self._transfer
+            self._transfer *= self._transfer_gain
         self._advance(u)
         self._i = i + 1 if i + 1 < n else 0
         self.y_meas = y_meas
@@ -316,55 +240,66 @@ class SmithPredictor:
         self._th[i] = self._th[i - 1]
         self._gh[i] = self._gh[i - 1]
         self._advance(self.u)
+        if self._ref is not None:
+            self._ref.coast()
         self._i = i + 1 if i + 1 < n else 0
         return self.u
 
-    def _advance(self, u: float) -> None:
-        """x0[k+1] = Ad x0[k] + Bd u[k] (exact ZOH)."""
-        (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3) = self._ad
-        x0, x1, x2, x3 = self._x0, self._x1, self._x2, self._x3
-        self._x0 = a00 * x0 + a01 * x1 + b0 * u
-        self._x1 = a10 * x0 + a11 * x1 + b1 * u
-        self._x2 = a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * u
-        self._x3 = a30 * x0 + a31 * x1 + a32 * x2 + a33 * x3 + b3 * u
-
     # ---------------------------------------------------------------- retune
 
-    def _y_hat_now(self, theta_m_rad: float, gauge_nm: float) -> float:
-        """ŷ this sample would have with the installed parameters (no state change)."""
+    def _input_now(self, theta_m_rad: float, gauge_nm: float) -> float:
+        """D^α's input Kd·(ŷ − y_m) this sample would have with the installed parameters (no
+        state change; y_m = 0 without a reference model)."""
         e = theta_m_rad - gauge_nm * self._inv_k - self._y0h[self._i - self._d]
-        return self._x2 + self._fb[0] * e + self._fs1
+        y_m = 0.0 if self._ref is None else self._ref.y_m
+        return self._kd * (self._x2 + self._fb[0] * e + self._fs1 - y_m)
+
+    def _law_now(self, x: float) -> float:
+        """u − r this sample with D^α's input x (no state change) [rad]."""
+        ref = self._ref
+        return -self._dalpha.peek(x) - (0.0 if ref is None else ref.dalpha.peek(ref.kd * ref.y_m))
 
     def _apply_retune(self, theta_m_rad: float, gauge_nm: float) -> None:
-        """Install the pending parameters at the start of this sample without a kick in u."""
-        p_new, self._pending = self._pending, None
-        # the current y0 belongs to this sample's history slot for both ŷ evaluations
+        """Install the pending parameters at the start of this sample without a kick in u: a new
+        α or reference model gets a new D^α run over the history; what is left of the jump in
+        u decays with ``transfer_s``. Otherwise the jump of D^α's input goes into its memory."""
+        p_new, p_old, self._pending = self._pending, self.params, None
+        # the current y0 belongs to this sample's history slot for both evaluations
         self._y0h[self._i] = self._x2
-        x_old = self._kd * self._y_hat_now(theta_m_rad, gauge_nm)
-        if p_new.alpha != self.params.alpha:  # new filter at rest; keeps this sample's increment
-            x_prev = self._dalpha.last_input
+        x_old = self._input_now(theta_m_rad, gauge_nm)
+        new_law = p_new.alpha != p_old.alpha or p_new.reference != p_old.reference
+        law_old = self._law_now(x_old) if new_law else 0.0
+        old = self._dalpha
+        if new_law:  # F's roll-off is designed with the D^α it will serve
             self._dalpha = FractionalDerivative.from_settings(p_new.alpha, self.ts_s,
                                                               self.fractional)
-            self._dalpha.reset_to(x_prev)
         self.params = p_new
         self._set_model(p_new)
-        self._refilter_f()
-        x_new = self._kd * self._y_hat_now(theta_m_rad, gauge_nm)
-        self._dalpha.shift_memory(x_new - x_old)
-
-    def _refilter_f(self) -> None:
-        """Re-run the new F over the last n_e samples of e, recomputed with the new d and k̂."""
-        if self.predictor != "filtered":
+        y_hat_history, y0_history = self._refilter_f()
+        if p_new.reference is None or self._ref is None or new_law:
+            self._ref = reference_model(p_new, self._ad, self.state, self.ts_s,
+                                        self.fractional, y0_history)
+        else:
+            self._ref.set_model(self._ad, p_new.reference[1])
+        if not new_law:
+            old.shift_memory(self._input_now(theta_m_rad, gauge_nm) - x_old)
             return
+        y_m_history = 0.0 if self._ref is None else y0_history
+        self._dalpha.replay(self._kd * (y_hat_history - y_m_history))
+        if self._transfer_gain > 0.0:
+            self._transfer += self._law_now(self._input_now(theta_m_rad, gauge_nm)) - law_old
+
+    def _refilter_f(self) -> tuple[np.ndarray, np.ndarray]:
+        """Re-run the new F over the last n_e samples of e, recomputed with the new d and k̂;
+        returns ŷ and y0 over them [rad]."""
         n, i, ne, d = self._n, self._i, self._ne, self._d
         idx = np.arange(i - ne, i) % n
         th = np.asarray(self._th)[idx]
         gh = np.asarray(self._gh)[idx]
-        y0 = np.asarray(self._y0h)[(idx - d) % n]
-        e = th - gh * self._inv_k - y0
-        b0, b1, b2, b3, a1, a2, a3 = self._fb
-        b = np.array([b0, b1, b2, b3])
-        a = np.array([1.0, a1, a2, a3])
-        zi = signal.lfilter_zi(b, a) * e[0]
-        _, zf = signal.lfilter(b, a, e, zi=zi)
-        self._fs1, self._fs2, self._fs3 = float(zf[0]), float(zf[1]), float(zf[2])
+        y0 = np.asarray(self._y0h)
+        e = th - gh * self._inv_k - y0[(idx - d) % n]
+        if self.predictor != "filtered":
+            return y0[idx] + e, y0[idx]
+        states, f = refiltered_state(self._fb, e)
+        self._fs1, self._fs2, self._fs3, self._fs4 = states
+        return y0[idx] + f, y0[idx]

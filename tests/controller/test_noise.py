@@ -13,6 +13,7 @@ from protocol.timing import TS_S as TS
 from tests.controller.sil import load_cfg
 
 CFG = load_cfg()
+PERFORMANCE = load_cfg(tuning__prelock__enabled=False)
 BUDGET = CFG["smith"]["output_noise_max_rad"]
 TRUTH = {"omega": 11.536, "tau": 0.462, "mu": 0.03, "k": 1.637}  # locked at the nominal plant
 
@@ -49,8 +50,9 @@ def test_gauge_noise_does_not_difference_across_a_gap() -> None:
 
 def noisy_set_point(sigma_nm: float, budget: bool) -> tuple[float, float]:
     """(rms of θm* [rad], F's pole [rad/s]) with θm still and white gauge noise σ, after a
-    retune to the nominal truth 1 s in (open loop: what the gauge noise alone puts in θm*)."""
-    sp = SmithPredictor.from_config(CFG)
+    retune to the nominal truth 1 s in (open loop: what the gauge noise alone puts in θm*), with
+    the performance tuning (biproper F)."""
+    sp = SmithPredictor.from_config(PERFORMANCE)
     if not budget:
         sp.noise_budget = sp.gauge_noise = None
     rng = np.random.default_rng(5)
@@ -79,9 +81,8 @@ def test_f_stays_biproper_within_the_budget() -> None:
 
 def test_the_pole_never_goes_below_the_floor() -> None:
     sp = SmithPredictor.from_config(CFG)
-    budget = NoiseBudget(1e-4, 50.0, CFG["smith"]["filter_tf_s"], 1.0)
+    budget = NoiseBudget(1e-4, 50.0, 1.0)
     p = sp.params
-    pole = budget.rolloff(0.015, sp._dalpha, p.kd, TRUTH["k"], TRUTH["omega"], TRUTH["tau"])
-    assert pole == 50.0
-    assert budget.rolloff(math.nan, sp._dalpha, p.kd, TRUTH["k"], TRUTH["omega"],
-                          TRUTH["tau"]) == 0.0  # σ̂ not known yet
+    model = (p.kd, TRUTH["k"], TRUTH["omega"], TRUTH["tau"], p.filter_tf_s, p.filter_order)
+    assert budget.rolloff(0.015, sp._dalpha, *model) == 50.0
+    assert budget.rolloff(math.nan, sp._dalpha, *model) == 0.0  # σ̂ not known yet

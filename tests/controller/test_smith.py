@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from controller.filter_f import filter_f_continuous, filter_f_discrete
 from controller.fractional import FractionalSettings
-from controller.smith import SmithPredictor, filter_f_continuous, filter_f_discrete, model_zoh
+from controller.smith import ModelParams, SmithPredictor, model_zoh
 from controller.tuning import gains
 from protocol.timing import TS_S as TS
 from tests.conftest import REPO
@@ -49,19 +50,21 @@ def controller(predictor: str = "filtered", fractional: FractionalSettings = DEF
                omega: float = W, tau: float = TAU) -> SmithPredictor:
     """Perfect-model controller (unless omega/tau given) tuned with ωc = 1.7·w*."""
     alpha, kd = gains(80.0, 1.7 * omega, omega)
-    return SmithPredictor(TS, predictor, TF, omega, tau, MU, K, kd, alpha, fractional, 1.5)
+    return SmithPredictor(TS, predictor, ModelParams(omega, tau, MU, K, kd, alpha, TF), fractional,
+                          1.5)
 
 
 def simulate(sp: SmithPredictor, plant: Plant, r: float, t_end: float,
-             hook=None) -> tuple[np.ndarray, np.ndarray]:
-    """Closed loop for t_end s; returns (θt, u). hook(k, sp) runs before each step."""
+             hook=None, lost=frozenset()) -> tuple[np.ndarray, np.ndarray]:
+    """Closed loop for t_end s; returns (θt, u). hook(k, sp) runs before each step; the ticks in
+    ``lost`` have no sensors (the predictor coasts)."""
     n = round(t_end / TS)
     tip, u = np.empty(n), np.empty(n)
     for k in range(n):
         if hook is not None:
             hook(k, sp)
         tm, g, tip[k] = plant.sensors()
-        u[k] = sp.step(r, tm, g)
+        u[k] = sp.coast() if k in lost else sp.step(r, tm, g)
         plant.apply(u[k])
     return tip, u
 
@@ -82,21 +85,22 @@ def test_model_is_the_exact_zoh_discretisation() -> None:
     assert np.allclose(mine, expect, rtol=1e-10, atol=1e-14)
 
 
-@pytest.mark.parametrize("rolloff", [0.0, 100.0])
-def test_filter_f_has_unit_dc_gain_and_cancels_the_delay_at_w(rolloff: float) -> None:
-    b2, b1 = filter_f_continuous(W, TAU, TF, rolloff)
+@pytest.mark.parametrize(("order", "rolloff"), [(2, 0.0), (2, 100.0), (3, 0.0), (3, 100.0)])
+def test_filter_f_has_unit_dc_gain_and_cancels_the_delay_at_w(order: int, rolloff: float) -> None:
+    b2, b1 = filter_f_continuous(W, TAU, TF, order, rolloff)
     jw = 1j * W
     pole = jw / rolloff + 1 if rolloff else 1.0
-    f = (b2 * jw**2 + b1 * jw + 1) / ((TF * jw + 1) ** 2 * pole)
+    f = (b2 * jw**2 + b1 * jw + 1) / ((TF * jw + 1) ** order * pole)
     assert f == pytest.approx(cmath.exp(jw * TAU))
-    b, a = filter_f_discrete(W, TAU, TF, TS, rolloff)
-    assert len(b) == len(a) == (4 if rolloff else 3)
+    b, a = filter_f_discrete(W, TAU, TF, TS, order, rolloff)
+    n = order + (1 if rolloff else 0)
+    assert len(b) == len(a) == n + 1
     z = cmath.exp(1j * W * TS)
     fz = np.polyval(b[::-1], 1 / z) / np.polyval(a[::-1], 1 / z)
-    tol = 1e-10 if rolloff else 1e-12  # the third order's coefficients reach kk³ ≈ 1e9
+    tol = 10.0 ** (2 * n - 16)  # the coefficients of order n reach kk^n ≈ 1e3n
     assert fz == pytest.approx(cmath.exp(jw * TAU), abs=tol)
     assert b.sum() / a.sum() == pytest.approx(1.0, abs=tol)
-    if rolloff:  # strictly proper: no gain at Nyquist (z = −1)
+    if n > 2:  # strictly proper: no gain at Nyquist (z = −1)
         assert abs(np.polyval(b[::-1], -1.0)) < 1e-12
 
 
@@ -176,6 +180,33 @@ def test_retune_mid_motion_keeps_this_sample_command() -> None:
     assert u_new[k_retune + 1] != u_ref[k_retune + 1]  # the new parameters act from then on
 
 
+def test_a_change_of_alpha_and_tf_mid_motion_is_bumpless_with_the_transfer() -> None:
+    """Pre-lock → performance tuning mid-move (docs/prelock.md): a new α rebuilds D^α at rest. The
+    transfer keeps this sample's θm* and lets the difference decay; without it θm* jumps by the
+    old D^α output. What is left is the new D^α's start without memory (a 4 mrad step here)."""
+    k_retune = round(0.9 / TS)
+    alpha, kd = gains(110.0, 1.5 * W, W)
+
+    def run(transfer_s: float, retune: bool) -> tuple[SmithPredictor, np.ndarray]:
+        sp = SmithPredictor(TS, "filtered", ModelParams(W, TAU, MU, K, kd, alpha, 0.4),
+                            DEFAULTS, 1.5, transfer_s=transfer_s)
+
+        def hook(k: int, s: SmithPredictor) -> None:
+            if retune and k == k_retune:
+                s.retune(W, TAU, MU, *gains(80.0, 1.7 * W, W)[::-1], tf=TF)
+
+        return sp, simulate(sp, Plant(chi=0.2), 0.5, 1.2, hook)[1]
+
+    _, u_ref = run(0.2, retune=False)
+    _, u_jump = run(0.0, retune=True)
+    sp, u_new = run(0.2, retune=True)
+    assert (sp.params.alpha, sp.filter_tf_s) == (pytest.approx(80.0 / 90.0), TF)
+    jump = abs(u_jump[k_retune] - u_ref[k_retune])
+    assert jump > 10.0 * np.max(np.abs(np.diff(u_ref[k_retune - 50:k_retune])))
+    assert u_new[k_retune] == pytest.approx(u_ref[k_retune], abs=1e-12)
+    assert np.max(np.abs(np.diff(u_new[k_retune:]))) < 0.5 * jump
+
+
 def test_retune_before_motion_equals_a_controller_built_with_the_new_model() -> None:
     k_retune = round(0.5 / TS)
     alpha, kd = gains(80.0, 1.7 * W, W)
@@ -203,7 +234,7 @@ def test_retune_before_motion_equals_a_controller_built_with_the_new_model() -> 
 
 def test_invalid_arguments_name_the_key() -> None:
     with pytest.raises(ValueError, match="predictor"):
-        SmithPredictor(TS, "smart", TF, W, TAU, MU, K, 0.1, 0.9, DEFAULTS, 1.5)
+        SmithPredictor(TS, "smart", ModelParams(W, TAU, MU, K, 0.1, 0.9, TF), DEFAULTS, 1.5)
     with pytest.raises(ValueError, match="tau_s"):
         controller().retune(W, 2.0, MU, 0.1, 0.9)
 
@@ -226,3 +257,24 @@ def test_step_computes_on_python_floats_before_and_after_a_retune() -> None:
             sp.retune(11.0, 0.4, 0.04, kd, alpha, k=1.5)
         outputs += [sp.step(0.1, 0.01 * k, 0.05), sp.prediction_error, sp.y_hat]
     assert {type(v) for v in outputs} == {float}
+
+
+def test_with_a_reference_model_the_set_point_is_followed_as_the_performance_tuning_does() -> None:
+    """Pre-lock feedback (φm = 120°) with the performance tuning as the set point's reference
+    model (docs/prelock.md): on an exact model ŷ = y_m, so the tip follows a move exactly as under
+    the performance tuning alone, across ticks without sensors too (the reference model coasts
+    with the predictor's); without the reference model the robust feedback overshoots."""
+    perf_alpha, perf_kd = gains(80.0, 1.7 * W, W)
+    pre_alpha, pre_kd = gains(120.0, 1.7 * W, W)
+    lost = frozenset(range(300, 1200, 37)) | frozenset(range(500, 510))
+
+    def tip(kd: float, alpha: float, reference: tuple[float, float] | None) -> np.ndarray:
+        sp = SmithPredictor(TS, "filtered", ModelParams(W, TAU, MU, K, kd, alpha, 0.3, 3,
+                                                        reference), DEFAULTS, 1.5)
+        return simulate(sp, Plant(chi=0.2), 0.5, 3.0, lost=lost)[0]
+
+    performance = tip(perf_kd, perf_alpha, None)
+    followed = tip(pre_kd, pre_alpha, (perf_alpha, perf_kd))
+    robust_only = tip(pre_kd, pre_alpha, None)
+    assert np.max(np.abs(followed - performance)) < 1e-9
+    assert np.max(robust_only) > 1.1 * np.max(performance)  # ≈ 20 % overshoot

@@ -96,8 +96,8 @@ def child_pid(run: subprocess.Popen, name: str, timeout_s: float = 60.0) -> int:
                 cmd = open(f"/proc/{pid}/cmdline").read().split("\0")
             except OSError:
                 continue
-            if "rig.cli.main" in cmd and name in cmd:
-                return pid
+            if "rig.cli.main" in cmd and cmd[cmd.index("rig.cli.main") + 1:][:1] == [name]:
+                return pid  # the subcommand, not an argument (the console's --after controller)
         time.sleep(0.1)
     pytest.fail(f"no hil {name} under hil run within {timeout_s} s")
 
