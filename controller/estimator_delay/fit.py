@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache, partial
 
@@ -76,10 +76,17 @@ def motor_foh_filter(mu: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
     return b, a
 
 
+@lru_cache(maxsize=4)  # a fit simulates ~20 times at the same length
+def _sample_index(n: int) -> np.ndarray:
+    """0, 1, …, n − 1 as floats (read only: cached)."""
+    k = np.arange(n, dtype=float)
+    k.setflags(write=False)
+    return k
+
+
 def simulate_delayed_motor(u: np.ndarray, tau: float, mu: float, ts: float) -> np.ndarray:
     """Response of M_μ e^(−τs) from rest to the FOH-interpolated samples u (u = 0 before t = 0)."""
-    n = len(u)
-    k = np.arange(n, dtype=float)
+    k = _sample_index(len(u))
     ud = np.interp(k - tau / ts, k, u, left=0.0)
     b, a = motor_foh_filter(mu, ts)
     return lfilter(b, a, ud)
@@ -159,11 +166,11 @@ class OeProblem:
     zoh: bool
     reference: tuple[float, float] | None  # (τ, μ) [s] whose residual is reported too
 
-    def scored(self, p: np.ndarray) -> np.ndarray:
+    def scored(self, p: Sequence[float]) -> np.ndarray:
         """Scored model response of (τ, μ) = p."""
         return simulate_delayed_motor(self.u, p[0], p[1], self.ts)[self.score_from :]
 
-    def residual(self, p: np.ndarray) -> np.ndarray:
+    def residual(self, p: Sequence[float]) -> np.ndarray:
         """Scored residual of (τ, μ) = p; from stored samples, with the offset and the free
         response of M_μ projected out (:func:`free_response_basis`)."""
         r = self.scored(p) - self.y[self.score_from :]
@@ -214,30 +221,24 @@ class OeProblem:
 
     def refine(self, p0: tuple[float, float]) -> tuple[tuple[float, float], float]:
         """Bounded Levenberg–Marquardt from p0; return ((τ, μ), relative residual net of the
-        allowance). Two parameters: central-difference Jacobian, 2×2 normal equations."""
-        lo = (0.0, MU_BOUNDS_S[0])
-        hi = (self.tau_max, MU_BOUNDS_S[1])
-        p = np.clip(np.asarray(p0, dtype=float), lo, hi)
+        allowance). Two parameters: central-difference Jacobian, 2×2 normal equations. The two
+        parameters are floats (numpy's arithmetic on them, clipped as np.clip does)."""
+        bounds = ((0.0, self.tau_max), MU_BOUNDS_S)
+        p = (_clip(float(p0[0]), *bounds[0]), _clip(float(p0[1]), *bounds[1]))
         r = self.residual(p)
         cost = float(r @ r)
-        steps = np.array([0.05 * self.ts, 1e-4])
+        steps = (0.05 * self.ts, 1e-4)
         lam = 1e-3
         for _ in range(LM_MAX_ITERATIONS):
-            jac = np.empty((len(r), 2))
-            for i in range(2):
-                dp = np.zeros(2)
-                dp[i] = steps[i]
-                hi_p, lo_p = np.clip(p + dp, lo, hi), np.clip(p - dp, lo, hi)
-                if self.score_from:  # the projection depends on μ
-                    diff = self.residual(hi_p) - self.residual(lo_p)
-                else:
-                    diff = self.scored(hi_p) - self.scored(lo_p)
-                jac[:, i] = diff / (hi_p[i] - lo_p[i])
+            jac = self._jacobian(p, steps, bounds, len(r))
             a_mat, grad = jac.T @ jac, jac.T @ r
+            (a00, a01), (a10, a11) = a_mat.tolist()
             improved = False
-            for _ in range(8):
-                damped = a_mat + lam * np.diag(np.diag(a_mat) + 1e-30)
-                p_new = np.clip(p - np.linalg.solve(damped, grad), lo, hi)
+            for _ in range(8):  # a_mat + lam·diag(diag(a_mat) + 1e-30), term by term
+                damped = np.array([[a00 + lam * (a00 + 1e-30), a01 + lam * 0.0],
+                                   [a10 + lam * 0.0, a11 + lam * (a11 + 1e-30)]])
+                d0, d1 = np.linalg.solve(damped, grad).tolist()
+                p_new = (_clip(p[0] - d0, *bounds[0]), _clip(p[1] - d1, *bounds[1]))
                 r_new = self.residual(p_new)
                 cost_new = float(r_new @ r_new)
                 if cost_new < cost:
@@ -247,8 +248,37 @@ class OeProblem:
                 lam *= 8.0
             if not improved:
                 break
-            step = np.abs(p_new - p) / steps
+            small = (abs(p_new[0] - p[0]) / steps[0] < LM_STEP_TOL
+                     and abs(p_new[1] - p[1]) / steps[1] < LM_STEP_TOL)
             p, r, cost = p_new, r_new, cost_new
-            if step.max() < LM_STEP_TOL:
+            if small:
                 break
-        return (float(p[0]), float(p[1])), self._relative(cost, float(p[1]))
+        return p, self._relative(cost, p[1])
+
+    def _jacobian(self, p: tuple[float, float], steps: tuple[float, float],
+                  bounds: tuple[tuple[float, float], ...], n: int) -> np.ndarray:
+        """Central-difference Jacobian (n × 2) of the residual at p, the steps clipped to the
+        bounds."""
+        jac = np.empty((n, 2))
+        for i in range(2):
+            hi_p, lo_p = list(p), list(p)
+            for j in range(2):  # p ± steps[i] along i, p ± 0.0 along the other (as numpy's)
+                step = steps[i] if j == i else 0.0
+                hi_p[j] = _clip(p[j] + step, *bounds[j])
+                lo_p[j] = _clip(p[j] - step, *bounds[j])
+            if self.score_from:  # the projection depends on μ
+                diff = self.residual(hi_p) - self.residual(lo_p)
+            else:
+                diff = self.scored(hi_p) - self.scored(lo_p)
+            jac[:, i] = diff / (hi_p[i] - lo_p[i])
+        return jac
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float: max with lo, then min with hi, nan kept (so −0.0 at lo = 0.0 gives
+    0.0, as numpy's)."""
+    if not x > lo and x == x:
+        x = lo
+    if not x < hi and x == x:
+        x = hi
+    return x
