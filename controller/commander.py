@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from protocol.frames import DRIVE_STATES, message, stamp_offset
+from protocol.frames import DRIVE_STATES, TICK_STAMP_MODULO, message
 
 DISABLED, ENABLED, FAULT = DRIVE_STATES["DISABLED"], DRIVE_STATES["ENABLED"], DRIVE_STATES["FAULT"]
 
@@ -44,6 +44,7 @@ class DriveCommander:
 
 
 THETA_REF = message("DRIVE_CMD").get_signal_by_name("ThetaMRef")
+HALF_STAMP = TICK_STAMP_MODULO // 2  # stamp offsets are in [-HALF_STAMP, HALF_STAMP)
 
 
 @dataclass
@@ -67,21 +68,25 @@ class SetPointLimiter:
 
     def limit(self, tick: int, theta_m_ref_rad: float) -> float:
         """The set point [rad] to send for ``tick`` (a full count or its low 16 bits, as the
-        SyncTick stamp) instead of ``theta_m_ref_rad``."""
-        u = _clamp(theta_m_ref_rad, -self.travel_rad, self.travel_rad)
-        if self._last is not None:
-            step = self.max_step_rad * max(1, abs(stamp_offset(tick, self._last[0])))
-            u = _clamp(u, self._last[1] - step, self._last[1] + step)
+        SyncTick stamp) instead of ``theta_m_ref_rad``. Run every tick, so the clamps
+        (min(max(x, lo), hi), nan staying nan) and protocol.frames.stamp_offset are written out."""
+        u, travel = theta_m_ref_rad, self.travel_rad
+        if u < -travel:
+            u = -travel
+        if u > travel:
+            u = travel
+        last = self._last
+        if last is not None:
+            last_tick, last_u = last
+            ticks = (tick - last_tick + HALF_STAMP) % TICK_STAMP_MODULO - HALF_STAMP
+            if ticks < 0:
+                ticks = -ticks
+            step = self.max_step_rad * (ticks if ticks > 1 else 1)
+            if u < last_u - step:
+                u = last_u - step
+            if u > last_u + step:
+                u = last_u + step
         if u != theta_m_ref_rad:
             self.saturated += 1
         self._last = (tick, u)
         return u
-
-
-def _clamp(x: float, lo: float, hi: float) -> float:
-    """min(max(x, lo), hi), the same number (nan stays nan), without two generic calls."""
-    if x < lo:
-        x = lo
-    if x > hi:
-        x = hi
-    return x

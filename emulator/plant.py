@@ -155,6 +155,24 @@ class FlexibleLinkPlant:
         """Change any physical parameter at run time (the state is kept)."""
         self._configure(replace(self.params, **changes))
 
+    @property
+    def x(self) -> np.ndarray:
+        """The state [rad, rad/s] (module docstring). The array may be changed in place: reading
+        it drops the floats kept of it."""
+        self._x_floats = None
+        return self._x
+
+    @x.setter
+    def x(self, value: np.ndarray) -> None:
+        self._x, self._x_floats = value, None
+
+    def _floats(self) -> list[float]:
+        """The state as floats: one x.tolist() per step, however often it is read."""
+        x = self._x_floats
+        if x is None:
+            x = self._x_floats = self._x.tolist()
+        return x
+
     def reset(self, theta_m_rad: float = 0.0) -> None:
         """Put the arm at rest, undeflected, at ``theta_m_rad`` (the prefilter settled there)."""
         self.x = np.zeros(N_STATES)
@@ -164,34 +182,34 @@ class FlexibleLinkPlant:
     @property
     def theta_m(self) -> float:
         """Motor angle at the link side [rad]."""
-        return float(self.x[THETA_M])
+        return self._floats()[THETA_M]
 
     @property
     def theta_t(self) -> float:
         """Tip angle [rad]."""
-        return float(self.x[THETA_T])
+        return self._floats()[THETA_T]
 
     @property
     def gauge_torque(self) -> float:
         """True coupling torque Gamma at the base of the link [N·m]."""
-        return self._coupling(self.x.tolist())
+        return self._coupling(self._floats())
 
     def readings(self) -> tuple[float, float, float]:
         """(theta_m [rad], theta_t [rad], Gamma [N·m]) of the present state in one read: what a
         loop that needs all three each tick calls instead of the properties."""
-        x = self.x.tolist()
+        x = self._floats()
         return x[THETA_M], x[THETA_T], self._coupling(x)
 
     def voltage(self, theta_m_ref: float) -> float:
         """Unsaturated drive voltage for set point ``theta_m_ref`` in the present state [V]."""
-        x = self.x.tolist()
+        x = self._floats()
         return self._pid(x, theta_m_ref) + self._feedforward(x)
 
     def feedforward(self) -> float:
         """Friction feed-forward voltage u_ff [V], held over the tick."""
-        return self._feedforward(self.x.tolist())
+        return self._feedforward(self._floats())
 
-    # the state as a list of floats (x.tolist()): one read of the array per tick
+    # the state as a list of floats (_floats): one read of the array per tick
 
     def _coupling(self, x: list[float]) -> float:
         return self._k * (x[THETA_M] - x[THETA_T]) + self._c * (x[OMEGA_M] - x[OMEGA_T])
@@ -207,7 +225,7 @@ class FlexibleLinkPlant:
     def step(self, theta_m_ref: float) -> None:
         """Advance one tick with the set point ``theta_m_ref`` [rad] held."""
         limit, coulomb, k_l = self._limit_v, self._coulomb, self._k_l
-        x = self.x.tolist()
+        x = self._floats()
         feedforward = self._feedforward(x)
         u = self._pid(x, theta_m_ref) + feedforward
         saturated = self.saturated = abs(u) > limit
@@ -223,7 +241,7 @@ class FlexibleLinkPlant:
         if not saturated:
             torque += k_l * feedforward  # a constant torque over the tick, like friction
         w = self._w
-        self._w_x[...] = self.x
+        self._w_x[...] = self._x
         w[N_STATES] = theta_m_ref  # item by item: less overhead than a slice from a tuple
         w[N_STATES + 1] = u_applied
         w[N_STATES + 2] = torque
@@ -231,7 +249,7 @@ class FlexibleLinkPlant:
         omega_new = float(new[OMEGA_M])
         if omega_m != 0.0 and omega_new * omega_m < 0.0:
             new[OMEGA_M] = omega_new = 0.0
-        self.x = new
+        self._x, self._x_floats = new, None
         self.stuck = omega_new == 0.0
 
 

@@ -51,7 +51,13 @@ class GaugeAmplifier:
 
     def read(self, gamma_nm: float) -> tuple[float, bool]:
         """(Gamma_hat [N·m], saturated) for the true coupling torque ``gamma_nm``."""
-        value = gamma_nm + self.offset_nm + self.noise_std_nm * self._draw()
+        i = self._next
+        if i < len(self._noise):  # _draw, without the call
+            self._next = i + 1
+            draw = self._noise[i]
+        else:
+            draw = self._draw()
+        value = gamma_nm + self.offset_nm + self.noise_std_nm * draw
         if abs(value) >= self.saturation_nm:
             return math.copysign(self.saturation_nm, value), True
         return value, False

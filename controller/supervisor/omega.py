@@ -10,6 +10,8 @@ from controller.estimator_frequency import FrequencyEstimator
 from controller.identify import IdentifySettings
 from controller.supervisor.modes import OmegaState
 
+_RUNNING = OmegaState.RUNNING  # compared every tick: a global reads faster than an Enum member
+
 
 class OmegaChannel:
     """Estimator 2 and its sentinel between two restarts.
@@ -43,7 +45,7 @@ class OmegaChannel:
     @property
     def running(self) -> bool:
         """Estimator 2 is fed this tick."""
-        return self.state is OmegaState.RUNNING
+        return self.state is _RUNNING
 
     @property
     def ratio(self) -> float:

@@ -16,6 +16,10 @@ from controller.identify import IdentifySettings
 from controller.supervisor.modes import TauState
 from controller.supervisor.settings import SupervisorSettings
 
+# the states compared every tick, as module globals: an Enum member read through its class
+# costs several times a global's (EnumType.__getattr__ makes class attribute reads slow)
+_IDLE, _FROM_REST = TauState.IDLE, TauState.FROM_REST
+
 
 def build_delay_estimator(s: IdentifySettings, max_rel_residual: float) -> DelayEstimator:
     """The delay estimator of ``s.delay_method`` (exact: with the residual gate of hil.toml)."""
@@ -76,7 +80,7 @@ class TauChannel:
     @property
     def running(self) -> bool:
         """The estimator is fed this tick."""
-        return self.state is not TauState.IDLE
+        return self.state is not _IDLE
 
     @property
     def starts_from_history(self) -> bool:
@@ -154,7 +158,7 @@ class TauChannel:
 
     def _motor_excited(self, theta_m_rad: float, tick: int) -> bool:
         """The excursion gate of the class docstring."""
-        if self.state is TauState.FROM_REST:
+        if self.state is _FROM_REST:
             return abs(theta_m_rad - self._theta_start) > self._min_excursion
         if tick < self._win_from:
             return False

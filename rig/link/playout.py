@@ -20,7 +20,8 @@ def command_start(deadline_s: float, held_s: float, arrival_s: float = math.inf)
     ``deadline_s`` starts: that deadline plus the return delay that tick's SYNC had (``held_s``)
     plus RELEASE_AFTER_DEADLINE_S, so the round trip is the configured one whenever the answer
     came; not after the command's arrival at the gateway, ``arrival_s``."""
-    return min(deadline_s + held_s + RELEASE_AFTER_DEADLINE_S, arrival_s)
+    start = deadline_s + held_s + RELEASE_AFTER_DEADLINE_S
+    return arrival_s if arrival_s < start else start  # min(start, arrival_s), without the call
 
 
 def tick_at(t_s: float, phase_s: float, ts_s: float) -> int:

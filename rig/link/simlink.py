@@ -72,11 +72,12 @@ class SimLink:
         """The rig bus's frames of tick ``k`` onto the return line (they arrive at its
         deadline), with that tick's sensors. Without jitter or loss they are all due together:
         one stands for them."""
-        now, back, tick = k * TS_S, self.back, self.first_tick + k
+        now, back = k * TS_S, self.back
         if not (back.jitter or back.loss):
             due = back.push(now, (k, theta_m_rad, gauge_nm))
             self.holds.record(k, None if due is None else due - now)
             return
+        tick = self.first_tick + k
         sync = back.due(now, key=(SYNC_ID, tick))
         self.holds.record(k, None if sync is None else sync - now)
         if back.due(now, key=(ENCODER_ID, tick)) is None:
@@ -95,10 +96,13 @@ class SimLink:
 
     def send(self, stamp: int, theta_m_ref_rad: float) -> None:
         """A set point answering tick ``stamp`` onto the forward line (module docstring)."""
-        forward, tick = self.forward, self.first_tick + stamp
+        forward = self.forward
         start = command_start(stamp * TS_S, self.holds.held_s(stamp, self.back.delay))
-        key = (DRIVE_CMD_ID, tick) if forward.jitter or forward.loss else None  # else unused
-        forward.push(start, (stamp, theta_m_ref_rad), start=start, lead=self.lead_s, key=key)
+        if not (forward.jitter or forward.loss):  # no draws: no key, no heartbeat held back
+            forward.push(start, (stamp, theta_m_ref_rad), start, self.lead_s)
+            return
+        tick = self.first_tick + stamp
+        forward.push(start, (stamp, theta_m_ref_rad), start, self.lead_s, (DRIVE_CMD_ID, tick))
         if forward.jitter and tick % HEARTBEAT_EVERY == 0:  # else it holds nothing back
             forward.due(start, start=start, key=(CONTROLLER_BEAT, tick))
 

@@ -127,8 +127,7 @@ class _Rig:
         """One tick of the drive and the plant from θm [rad] (plant.readings())."""
         if command is not None:
             reset = self.drive.state == FAULT
-            self.drive.command(now_s, command, enable=not reset, fault_reset=reset,
-                               theta_m_rad=theta_m)
+            self.drive.command(now_s, command, not reset, reset, theta_m)  # enable, fault_reset
         set_point = self.drive.tick(now_s, theta_m)
         self.plant.step(set_point)
         self.gauge.advance(TS_S)
@@ -138,12 +137,12 @@ class _Rig:
 def simulate(cfg: dict[str, Any], scenario: Scenario,
              progress: Callable[[float], None] | None = None, inline_fit: bool = True,
              on_tick: Callable[[int, ControllerCore], None] | None = None,
-             stop: Callable[[], bool] = lambda: False) -> SimResult:
+             stop: Callable[[], bool] | None = None) -> SimResult:
     """Run ``scenario`` with configuration ``cfg`` (scenario overrides already applied).
     ``inline_fit=False`` leaves the delay fits to ``on_tick(k, core)``, which is called after
     each tick's controller step (as the bus controller runs them beside its loop). ``stop()``
-    true, or Ctrl-C, ends the run at that tick: the result holds what was simulated
-    (``cut_short``)."""
+    (polled every tick; None: never) true, or Ctrl-C, ends the run at that tick: the result
+    holds what was simulated (``cut_short``)."""
     for i, event in enumerate(scenario.events):
         if event.kind not in SIL_EVENTS:
             raise ScenarioError(f"scenario {scenario.name}", f"events[{i}].kind", event.kind,
@@ -175,7 +174,7 @@ def simulate(cfg: dict[str, Any], scenario: Scenario,
     cut_short = False
     try:
         for k in range(n):
-            if stop():
+            if stop is not None and stop():
                 cut_short = True
                 break
             now = k * ts_s
