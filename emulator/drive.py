@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from protocol.frames import DRIVE_STATES, choice_values, stamp_offset
+from protocol.frames import DRIVE_STATES, TICK_STAMP_MODULO, choice_values, stamp_offset
 
 T = TypeVar("T")
 
@@ -31,6 +31,7 @@ _FAULT = choice_values("DRIVE_STATUS", "FaultCode")
 DISABLED, ENABLED, FAULT = DRIVE_STATES["DISABLED"], DRIVE_STATES["ENABLED"], DRIVE_STATES["FAULT"]
 NO_FAULT, WATCHDOG = _FAULT["NONE"], _FAULT["WATCHDOG"]
 BAD_COMMAND, FOLLOWING_ERROR = _FAULT["BAD_COMMAND"], _FAULT["FOLLOWING_ERROR"]
+HALF_STAMP = TICK_STAMP_MODULO // 2  # stamp offsets are in [-HALF_STAMP, HALF_STAMP)
 
 
 @dataclass
@@ -162,7 +163,8 @@ class SetPointQueue(Generic[T]):
     def push(self, tick: int, stamp: int, item: T, arrived_s: float = 0.0) -> bool:
         """Queue ``item`` stamped ``stamp`` arriving during ``tick`` (the full count) at
         ``arrived_s``; False (and counted) when it is due more than ``max_lead_ticks`` ahead."""
-        due = tick + stamp_offset(stamp, tick)  # due_of, without the call
+        # due_of, protocol.frames.stamp_offset written out (per tick)
+        due = tick + (stamp - tick + HALF_STAMP) % TICK_STAMP_MODULO - HALF_STAMP
         if due - tick > self.max_lead_ticks:
             self.too_early += 1
             return False
