@@ -28,6 +28,7 @@ from controller.supervisor.settings import Retunable, SupervisorSettings
 from controller.supervisor.tau import TauChannel
 
 MAX_EVENTS = 1000  # lock and restart events kept (the oldest are dropped)
+_OMEGA_IDLE, _TAU_IDLE = OmegaState.IDLE, TauState.IDLE  # read per tick: globals read faster
 
 
 def _append(events: list[dict[str, Any]], event: dict[str, Any]) -> None:
@@ -77,8 +78,8 @@ class Supervisor:
     @property
     def identifying(self) -> bool:
         """An identification is in progress: ω not yet locked or τ still running."""
-        return (self._omega.state is not OmegaState.IDLE
-                or self._tau.state is not TauState.IDLE)  # per tick: no nested properties
+        return (self._omega.state is not _OMEGA_IDLE
+                or self._tau.state is not _TAU_IDLE)  # per tick: no nested properties
 
     @property
     def safe(self) -> bool:
