@@ -88,16 +88,8 @@ def simulate_delayed_motor(u: np.ndarray, tau: float, mu: float, ts: float) -> n
     """Response of M_μ e^(−τs) from rest to the FOH-interpolated samples u (u = 0 before t = 0)."""
     k = _sample_index(len(u))
     ud = np.interp(k - tau / ts, k, u, left=0.0)
-    return lfilter(*_motor_foh_filter_cached(mu, ts), ud)
-
-
-@lru_cache(maxsize=8)  # the Jacobian's two τ steps and the next LM step share a μ
-def _motor_foh_filter_cached(mu: float, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`motor_foh_filter`, read only (cached)."""
     b, a = motor_foh_filter(mu, ts)
-    b.setflags(write=False)
-    a.setflags(write=False)
-    return b, a
+    return lfilter(b, a, ud)
 
 
 def grid_delay(u: np.ndarray, y: np.ndarray, mu: float, ts: float, tau_max: float) -> float:
