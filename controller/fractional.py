@@ -179,6 +179,18 @@ class FractionalDerivative:
         for x in xs[1:]:
             self.update(float(x))
 
+    def add_response(self, dxs: Any) -> None:
+        """Add to the memory the response to the input history ``dxs`` (oldest first, constant
+        at its first value before it): by linearity the memory is then the one the input plus
+        ``dxs`` would have left. :meth:`shift_memory` is the constant case."""
+        delta = FractionalDerivative(self.alpha, self.ts_s, self.band_low_rad_s,
+                                     self.band_high_rad_s, self.order, self.derivative_pole_rad_s)
+        delta.replay(dxs)
+        self._x_prev += delta._x_prev
+        self._y_prev += delta._y_prev
+        self._s1 = [a + b for a, b in zip(self._s1, delta._s1, strict=True)]
+        self._s2 = [a + b for a, b in zip(self._s2, delta._s2, strict=True)]
+
     def shift_memory(self, dx: float) -> None:
         """Add a jump dx of the input to the memory, so that the jump produces no output kick.
 

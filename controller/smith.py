@@ -55,7 +55,7 @@ class SmithPredictor(ZohModel):
         "ts_s", "predictor", "fractional", "max_delay_s", "params", "_transfer_gain",
         "filter_rolloff_rad_s", "noise_budget", "gauge_noise",
         "_d", "_inv_k", "_kd", "_fb", "_fs1", "_fs2", "_fs3", "_fs4", "_dalpha", "_transfer",
-        "_y0h", "_th", "_gh", "_i", "_n", "_ne", "_pending", "_ref",
+        "_y0h", "_th", "_gh", "_i", "_n", "_ne", "_pending", "_ref", "_ymh", "_xh",
         "_started", "y_meas", "y_hat", "prediction_error", "u",
     )
 
@@ -178,6 +178,7 @@ class SmithPredictor(ZohModel):
         self._y0h = [float(theta_m_rad)] * n
         self._th = [float(theta_m_rad)] * n
         self._gh = [float(gauge_nm)] * n
+        self._ymh = [float(theta_m_rad)] * n
         self._i = 0
         e = theta_m_rad - gauge_nm * self._inv_k - theta_m_rad
         self._fs1, self._fs2, self._fs3, self._fs4 = rest_state(self._fb, e)  # F(1) = 1
@@ -186,7 +187,9 @@ class SmithPredictor(ZohModel):
             self._ref = reference_model(self.params, self._ad, self.state, self.ts_s,
                                         self.fractional)
             y_m = theta_m_rad
-        self._dalpha.reset_to(self._kd * (theta_m_rad + e - y_m))
+        x = self._kd * (theta_m_rad + e - y_m)
+        self._xh = [x] * n
+        self._dalpha.reset_to(x)
         self._started = True
 
     def step(self, r_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
@@ -214,9 +217,11 @@ class SmithPredictor(ZohModel):
         y_hat = y0 + f
         ref = self._ref
         if ref is None:
-            u = r_rad - self._dalpha.update(self._kd * y_hat)
+            x = self._xh[i] = self._kd * y_hat
+            u = r_rad - self._dalpha.update(x)
         else:
-            x = self._kd * (y_hat - ref._x2)  # y_m this sample, before the model steps
+            y_m = self._ymh[i] = ref._x2  # this sample's, before the model steps
+            x = self._xh[i] = self._kd * (y_hat - y_m)
             u = ref.step(r_rad) - self._dalpha.update(x)
         if self._transfer:
             u -= self._transfer
@@ -239,8 +244,10 @@ class SmithPredictor(ZohModel):
         self._y0h[i] = self._x2
         self._th[i] = self._th[i - 1]
         self._gh[i] = self._gh[i - 1]
+        self._xh[i] = self._xh[i - 1]
         self._advance(self.u)
         if self._ref is not None:
+            self._ymh[i] = self._ref.y_m
             self._ref.coast()
         self._i = i + 1 if i + 1 < n else 0
         return self.u
@@ -260,15 +267,17 @@ class SmithPredictor(ZohModel):
         return -self._dalpha.peek(x) - (0.0 if ref is None else ref.dalpha.peek(ref.kd * ref.y_m))
 
     def _apply_retune(self, theta_m_rad: float, gauge_nm: float) -> None:
-        """Install the pending parameters at the start of this sample without a kick in u: a new
-        α or reference model gets a new D^α run over the history; what is left of the jump in
-        u decays with ``transfer_s``. Otherwise the jump of D^α's input goes into its memory."""
+        """Install the pending parameters at the start of this sample without a kick in u: D^α
+        (new if α changed) is run over the history of its input as the new model gives it, and
+        what is left of the jump in u decays with ``transfer_s``. With ``transfer_s`` = 0 and α
+        and the reference model unchanged, the jump of D^α's input goes into its memory."""
         p_new, p_old, self._pending = self._pending, self.params, None
         # the current y0 belongs to this sample's history slot for both evaluations
         self._y0h[self._i] = self._x2
         x_old = self._input_now(theta_m_rad, gauge_nm)
         new_law = p_new.alpha != p_old.alpha or p_new.reference != p_old.reference
-        law_old = self._law_now(x_old) if new_law else 0.0
+        replay = new_law or self._transfer_gain > 0.0
+        law_old = self._law_now(x_old) if replay else 0.0
         old = self._dalpha
         if new_law:  # F's roll-off is designed with the D^α it will serve
             self._dalpha = FractionalDerivative.from_settings(p_new.alpha, self.ts_s,
@@ -276,24 +285,44 @@ class SmithPredictor(ZohModel):
         self.params = p_new
         self._set_model(p_new)
         y_hat_history, y0_history = self._refilter_f()
-        if p_new.reference is None or self._ref is None or new_law:
-            self._ref = reference_model(p_new, self._ad, self.state, self.ts_s,
-                                        self.fractional, y0_history)
-        else:
-            self._ref.set_model(self._ad, p_new.reference[1])
-        if not new_law:
+        x_history = self._kd * (y_hat_history - self._reference_history(p_new, new_law,
+                                                                         y0_history))
+        if not replay:
             old.shift_memory(self._input_now(theta_m_rad, gauge_nm) - x_old)
             return
-        y_m_history = 0.0 if self._ref is None else y0_history
-        self._dalpha.replay(self._kd * (y_hat_history - y_m_history))
+        settled = slice(len(x_history) // 2, None)  # after F's start over the history
+        if new_law:
+            self._dalpha.replay(x_history[settled])
+        else:  # keeps the long memory from before the history: only the change is replayed
+            x_old_history = np.asarray(self._xh)[self._history_index()]
+            self._dalpha.add_response((x_history - x_old_history)[settled])
         if self._transfer_gain > 0.0:
             self._transfer += self._law_now(self._input_now(theta_m_rad, gauge_nm)) - law_old
+
+    def _reference_history(self, p: ModelParams, new_law: bool, y0_history: np.ndarray) -> Any:
+        """Install p's reference model (a new one as if it had tracked the model: y_m = y0 over
+        the history) and return y_m over the history [rad] (0 without one)."""
+        idx = self._history_index()
+        if p.reference is None or self._ref is None or new_law:
+            self._ref = reference_model(p, self._ad, self.state, self.ts_s, self.fractional,
+                                        y0_history)
+            if self._ref is None:
+                return 0.0
+            for j, y0 in zip(idx.tolist(), y0_history.tolist(), strict=True):
+                self._ymh[j] = y0
+            return y0_history
+        self._ref.set_model(self._ad, p.reference[1])
+        return np.asarray(self._ymh)[idx]
+
+    def _history_index(self) -> np.ndarray:
+        """Ring indices of the last n_e samples, oldest first."""
+        return np.arange(self._i - self._ne, self._i) % self._n
 
     def _refilter_f(self) -> tuple[np.ndarray, np.ndarray]:
         """Re-run the new F over the last n_e samples of e, recomputed with the new d and k̂;
         returns ŷ and y0 over them [rad]."""
-        n, i, ne, d = self._n, self._i, self._ne, self._d
-        idx = np.arange(i - ne, i) % n
+        n, d = self._n, self._d
+        idx = self._history_index()
         th = np.asarray(self._th)[idx]
         gh = np.asarray(self._gh)[idx]
         y0 = np.asarray(self._y0h)
