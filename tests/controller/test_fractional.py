@@ -113,3 +113,25 @@ def test_invalid_settings_name_the_argument(kwargs: dict, name: str) -> None:
     args.update(kwargs)
     with pytest.raises(ValueError, match=name):
         FractionalDerivative(**args)
+
+
+@pytest.mark.parametrize("alpha", [0.89, 1.33])
+def test_replay_and_added_responses_give_the_memory_of_the_other_history(alpha: float) -> None:
+    """A filter replayed over a history, or one given the response to the difference of two
+    histories, goes on exactly as one that was fed that history; peek leaves the memory as it
+    is."""
+    rng = np.random.default_rng(2)
+    x, dx = rng.standard_normal(400).cumsum() * 1e-2, rng.standard_normal(400) * 1e-3
+    future = rng.standard_normal(50) * 1e-2 + x[-1]
+
+    def fed(history: np.ndarray) -> FractionalDerivative:
+        d = FractionalDerivative(alpha, TS, 1e-2, 1e3, 4, 1e3)
+        d.replay(history)
+        return d
+
+    truth, shifted = fed(x + dx), fed(x)
+    shifted.add_response(dx)
+    peeked = truth.peek(future[0] + dx[-1])
+    outputs = [(truth.update(f + dx[-1]), shifted.update(f + dx[-1])) for f in future]
+    assert peeked == outputs[0][0]
+    assert np.allclose(*zip(*outputs, strict=True), rtol=1e-9, atol=1e-12)
