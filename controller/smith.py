@@ -125,6 +125,12 @@ class SmithPredictor(ZohModel):
         return self._d
 
     @property
+    def requested(self) -> ModelParams:
+        """The parameters the next step will use: a pending retune's, else those in use (two
+        locks in one tick each build on the other)."""
+        return self.params if self._pending is None else self._pending
+
+    @property
     def filter_tf_s(self) -> float:
         """Tf [s] of F in use."""
         return self.params.filter_tf_s

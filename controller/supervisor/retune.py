@@ -37,7 +37,7 @@ class Retuner:
         s = self._settings
         if not s.adaptive:
             return None
-        p = self.smith.params
+        p = self.smith.requested  # a retune of this tick not yet applied included
         omega = new.get("omega", p.omega_rad_s)
         tau = new.get("tau", p.tau_s)
         mu = new.get("mu", p.mu_s)

@@ -16,6 +16,7 @@ class Retunable(Protocol):
     """What the supervisor needs of the predictor (:class:`controller.smith.SmithPredictor`)."""
 
     params: Any
+    requested: Any  # the params a pending retune will install, else ``params``
     prediction_error: float
 
     def retune(

@@ -55,7 +55,7 @@ class FakePredictor:
     """Records the retunes; refuses delays above max_delay_s as SmithPredictor does."""
 
     def __init__(self, max_delay_s: float = 1.5) -> None:
-        self.params = Params()
+        self.params = self.requested = Params()
         self.prediction_error = 0.0
         self.max_delay_s = max_delay_s
         self.calls: list[tuple[float, ...]] = []

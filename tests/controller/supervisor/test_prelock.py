@@ -119,3 +119,16 @@ def test_a_10_pct_delay_prior_without_adaptation_stays_within_bounds_with_the_pr
         assert overshoot <= 0.30 and ripple <= 0.010, (overshoot, ripple)
     else:
         assert overshoot > 0.30 or ripple > 0.010, (overshoot, ripple)
+
+
+def test_two_locks_in_one_tick_both_reach_the_predictor() -> None:
+    """ω and τ may lock in the same tick (without gauge noise they do, at 1.844 s): the second
+    retune builds on the first one, still pending, not on the model in use (which dropped τ̂ and
+    left paper-nominal's first move ringing at 36 %)."""
+    core = build()
+    core.supervisor._lock_tau(0.462, 0.03)
+    core.supervisor._lock_omega(11.52, 1.66)
+    in_use(core)
+    p = core.smith.params
+    assert (p.tau_s, p.omega_rad_s) == (0.462, 11.52)
+    assert in_use(core) == gains(core, 11.52, identified=True)
