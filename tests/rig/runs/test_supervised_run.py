@@ -146,11 +146,12 @@ def test_killing_hil_run_itself_leaves_nothing_running(port, tmp_path):
         assert len(below) >= 5, "gateway, emulator, controller (and its fit worker), console"
         run.kill()
         run.wait(10)
-        time.sleep(2.0)
-        left = {pid for pid in below if alive(pid)}
+        end = time.monotonic() + 20.0  # a loaded host takes seconds to end a Zenoh process
+        while (left := {pid for pid in below if alive(pid)}) and time.monotonic() < end:
+            time.sleep(0.1)
     finally:
         run.kill()
-    assert not left, f"still running 2 s after hil run was killed: {sorted(left)}"
+    assert not left, f"still running 20 s after hil run was killed: {sorted(left)}"
 
 
 def test_metrics_of_a_trace_cut_short_score_only_the_moves_it_holds():
