@@ -175,9 +175,18 @@ class FractionalDerivative:
     def replay(self, xs: Any) -> None:
         """Memory after the input history ``xs`` (oldest first), from rest at its first sample:
         a filter built mid-run starts as if it had run over that history."""
+        xs = np.asarray(xs, dtype=float)
         self.reset_to(float(xs[0]))
-        for x in xs[1:]:
-            self.update(float(x))
+        if xs.size < 2:
+            return
+        # the derivative stage from rest at xs[0], then the sections from rest (as update does)
+        d, zd = signal.lfilter([self._g, -self._g], [1.0, self._a], xs[1:],
+                               zi=[-self._g * xs[0]])
+        sos = np.array([[b0, b1, b2, 1.0, a1, a2] for b0, b1, b2, a1, a2 in self._sections])
+        _, zf = signal.sosfilt(sos, d, zi=np.zeros((len(self._sections), 2)))
+        self._x_prev, self._y_prev = float(xs[-1]), float(d[-1])
+        self._s1 = [float(z) for z in zf[:, 0]]
+        self._s2 = [float(z) for z in zf[:, 1]]
 
     def add_response(self, dxs: Any) -> None:
         """Add to the memory the response to the input history ``dxs`` (oldest first, constant
