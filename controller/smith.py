@@ -273,17 +273,19 @@ class SmithPredictor(ZohModel):
         return -self._dalpha.peek(x) - (0.0 if ref is None else ref.dalpha.peek(ref.kd * ref.y_m))
 
     def _apply_retune(self, theta_m_rad: float, gauge_nm: float) -> None:
-        """Install the pending parameters at the start of this sample without a kick in u: D^α
-        (new if α changed) is run over the history of its input as the new model gives it, and
-        what is left of the jump in u decays with ``transfer_s``. With ``transfer_s`` = 0 and α
-        and the reference model unchanged, the jump of D^α's input goes into its memory."""
+        """Install the pending parameters at the start of this sample bumplessly. D^α's memory is
+        made the one the new model's input history would have left: with α and the reference
+        model kept, the change of that history is replayed and added to it (the long memory
+        from before stays); a new α or reference model gets a new D^α run over the history, and
+        the jump left in u decays with ``transfer_s``. With ``transfer_s`` = 0 and the law kept,
+        the jump of D^α's input goes into its memory (MATH.md §7 note ii)."""
         p_new, p_old, self._pending = self._pending, self.params, None
         # the current y0 belongs to this sample's history slot for both evaluations
         self._y0h[self._i] = self._x2
         x_old = self._input_now(theta_m_rad, gauge_nm)
         new_law = p_new.alpha != p_old.alpha or p_new.reference != p_old.reference
         replay = new_law or self._transfer_gain > 0.0
-        law_old = self._law_now(x_old) if replay else 0.0
+        law_old = self._law_now(x_old) if new_law else 0.0
         old = self._dalpha
         if new_law:  # F's roll-off is designed with the D^α it will serve
             self._dalpha = FractionalDerivative.from_settings(p_new.alpha, self.ts_s,
@@ -302,7 +304,7 @@ class SmithPredictor(ZohModel):
         else:  # keeps the long memory from before the history: only the change is replayed
             x_old_history = np.asarray(self._xh)[self._history_index()]
             self._dalpha.add_response((x_history - x_old_history)[settled])
-        if self._transfer_gain > 0.0:
+        if new_law and self._transfer_gain > 0.0:
             self._transfer += self._law_now(self._input_now(theta_m_rad, gauge_nm)) - law_old
 
     def _reference_history(self, p: ModelParams, new_law: bool, y0_history: np.ndarray) -> Any:

@@ -13,7 +13,7 @@ from protocol.timing import TS_S as TS
 from tests.controller.sil import load_cfg
 
 CFG = load_cfg()
-PERFORMANCE = load_cfg(tuning__prelock__enabled=False, smith__transfer_s=0.0)
+PERFORMANCE = load_cfg(tuning__prelock__enabled=False)
 BUDGET = CFG["smith"]["output_noise_max_rad"]
 TRUTH = {"omega": 11.536, "tau": 0.462, "mu": 0.03, "k": 1.637}  # locked at the nominal plant
 
@@ -51,9 +51,7 @@ def test_gauge_noise_does_not_difference_across_a_gap() -> None:
 def noisy_set_point(sigma_nm: float, budget: bool) -> tuple[float, float]:
     """(rms of θm* [rad], F's pole [rad/s]) with θm still and white gauge noise σ, after a
     retune to the nominal truth 1 s in (open loop: what the gauge noise alone puts in θm*), with
-    the performance tuning (biproper F). No bumpless transfer (smith.transfer_s = 0): with θm
-    held still, the pulse it adds to θm* drives the predictor's model, which the still motor
-    never follows, for seconds."""
+    the performance tuning (biproper F)."""
     sp = SmithPredictor.from_config(PERFORMANCE)
     if not budget:
         sp.noise_budget = sp.gauge_noise = None
