@@ -22,6 +22,7 @@ from controller.supervisor.error_detector import ErrorDetector
 from controller.supervisor.history import InputHistory
 from controller.supervisor.modes import ModelTrust, OmegaState, TauState, Trust
 from controller.supervisor.omega import OmegaChannel
+from controller.supervisor.readings import SupervisorReadings
 from controller.supervisor.rest import ManeuverDetector, MotionOnset, RestTracker
 from controller.supervisor.retune import Retuner
 from controller.supervisor.settings import Retunable, SupervisorSettings
@@ -38,7 +39,7 @@ def _append(events: list[dict[str, Any]], event: dict[str, Any]) -> None:
         del events[0]
 
 
-class Supervisor:
+class Supervisor(SupervisorReadings):
     """Identification, restart policy and retuning; ``step(r, theta_m, gauge, u)`` per tick.
     The model in use is kept until the new locks; late locks (:class:`MotionOnset`) stop what
     is left of an identification."""
@@ -117,41 +118,6 @@ class Supervisor:
     def error_armed(self) -> bool:
         """The prediction-error detector may trigger a restart at this tick."""
         return self._detector.armed(self.tick, not (self.identifying or self.safe))
-
-    @property
-    def pe_rms(self) -> float:
-        """RMS of the high-passed prediction error over ``error_window_s`` [rad]."""
-        return self._detector.rms
-
-    @property
-    def omega_ratio(self) -> float:
-        """S/|Z| of the ω sentinel since the last restart (nan when not fed)."""
-        return self._omega.ratio
-
-    @property
-    def tau_ratio(self) -> float:
-        """S/|Z| of the τ sentinel since the last restart (nan when not fed)."""
-        return self._tau.ratio
-
-    @property
-    def onset_tick(self) -> int | None:
-        """Tick of the motion onset since the last restart (None: not yet)."""
-        return self._onset.tick
-
-    @property
-    def onset_threshold_rad(self) -> float:
-        """Motion-onset threshold of the last restart [rad]."""
-        return self._onset.threshold_rad
-
-    @property
-    def tuning_errors(self) -> int:
-        """Retunes the tuning rule or the predictor refused."""
-        return self._retuner.errors
-
-    @property
-    def fit_durations_s(self) -> list[float]:
-        """Durations of the delay fits of the current (or last) identification [s]."""
-        return self._tau.fit_durations_s
 
     @property
     def wants_fit(self) -> bool:
