@@ -95,10 +95,11 @@ class BumplessRetune:
         idx = self._history_index()
         th = np.asarray(self._th)[idx]
         gh = np.asarray(self._gh)[idx]
-        y0 = np.asarray(self._y0h)
-        e = th - gh * self._inv_k - y0[(idx - d) % n]
+        y0_ring = np.asarray(self._y0h)
+        y0 = y0_ring[idx]
+        e = th - gh * self._inv_k - y0_ring[(idx - d) % n]
         if self.predictor != "filtered":
-            return y0[idx] + e, y0[idx]
+            return y0 + e, y0
         states, f = refiltered_state(self._fb, e)
         self._fs1, self._fs2, self._fs3, self._fs4 = states
-        return y0[idx] + f, y0[idx]
+        return y0 + f, y0

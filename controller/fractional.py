@@ -192,8 +192,7 @@ class FractionalDerivative:
         """Add to the memory the response to the input history ``dxs`` (oldest first, constant
         at its first value before it): by linearity the memory is then the one the input plus
         ``dxs`` would have left. :meth:`shift_memory` is the constant case."""
-        delta = FractionalDerivative(self.alpha, self.ts_s, self.band_low_rad_s,
-                                     self.band_high_rad_s, self.order, self.derivative_pole_rad_s)
+        delta = copy.deepcopy(self)  # the same filter; replay sets its memory afresh
         delta.replay(dxs)
         self._x_prev += delta._x_prev
         self._y_prev += delta._y_prev

@@ -39,7 +39,7 @@ from controller.filter_f import (
 from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
 from controller.model import ModelParams, ZohModel, check_params, model_zoh
 from controller.noise import GaugeNoise, NoiseBudget
-from controller.reference import reference_model
+from controller.reference import ReferenceModel, reference_model
 from controller.tuning import Tunings
 
 PREDICTORS = ("filtered", "plain")
@@ -90,7 +90,7 @@ class SmithPredictor(BumplessRetune, ZohModel):
         self.params = initial
         self._dalpha = FractionalDerivative.from_settings(initial.alpha, ts_s, fractional)
         self._set_model(initial)
-        self._ref = reference_model(initial, self._ad, (0.0,) * 4, self.ts_s, fractional)
+        self._ref: ReferenceModel | None = None  # built at the first sample, if params ask
         self._fs1 = self._fs2 = self._fs3 = self._fs4 = 0.0
         self._pending: ModelParams | None = None
         self._started = False
@@ -186,11 +186,8 @@ class SmithPredictor(BumplessRetune, ZohModel):
         self._i = 0
         e = theta_m_rad - gauge_nm * self._inv_k - theta_m_rad
         self._fs1, self._fs2, self._fs3, self._fs4 = rest_state(self._fb, e)  # F(1) = 1
-        y_m = 0.0
-        if self._ref is not None:
-            self._ref = reference_model(self.params, self._ad, self.state, self.ts_s,
-                                        self.fractional)
-            y_m = theta_m_rad
+        self._ref = reference_model(self.params, self._ad, self.state, self.ts_s, self.fractional)
+        y_m = 0.0 if self._ref is None else theta_m_rad
         x = self._kd * (theta_m_rad + e - y_m)
         self._xh = [x] * n
         self._dalpha.reset_to(x)
