@@ -4,32 +4,37 @@ PY     := $(VENV)/bin/python
 HIL    := $(VENV)/bin/hil
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup run test test-fast test-hil lint bench docs clean
+.PHONY: setup compiled run test test-fast test-hil lint bench docs clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,compile]'
 	touch $(STAMP)
 
-setup: $(STAMP)
+## the per-tick modules compiled (protocol.compiled); a no-op while the build matches the source,
+## and the pure-Python modules run if it cannot be made
+compiled: $(STAMP)
+	-$(PY) -m protocol.compiled
+
+setup: $(STAMP) compiled
 
 ## main job: a HIL run of the default scenario, writing runs/paper-nominal-<time>/report.html
-run: $(STAMP)
+run: $(STAMP) compiled
 	$(HIL) run paper-nominal
 
 ## the whole test suite (what CI runs), the HIL regression scenarios included (~15 min on 2 cores)
-test: $(STAMP)
+test: $(STAMP) compiled
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 
 ## everything but the HIL regression scenarios (~7 min)
-test-fast: $(STAMP)
+test-fast: $(STAMP) compiled
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q -m "not hil"
 
 ## the HIL regression suite alone: every scenario over the real bus and link in real time (~8 min)
-test-hil: $(STAMP)
+test-hil: $(STAMP) compiled
 	$(PY) -m pytest -q -m hil
 
 lint: $(STAMP)
@@ -39,7 +44,7 @@ lint: $(STAMP)
 docs: $(STAMP)
 	$(PY) -m rig.docs
 
-bench: $(STAMP)
+bench: $(STAMP) compiled
 	$(HIL) bench clock
 	$(HIL) bench flood
 	$(PY) benchmarks/estimators.py
@@ -47,4 +52,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/sil_speed.py
 
 clean:
-	rm -rf $(VENV) runs
+	rm -rf $(VENV) runs .compiled

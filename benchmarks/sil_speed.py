@@ -8,10 +8,13 @@ It measures one sweep worker: the numerics on one thread, as ``hil sweep`` runs 
 it); ``--blas-threads`` keeps the BLAS's own threads instead (a loaded host: far slower, the
 plant's small matrix product included).
 
-* Real-time factor of N runs (median, min, max): "loop" is simulated time over the wall time of
+* Real-time factor of N runs per mode (median, min, max), the compiled modules
+  (protocol.compiled) against the pure-Python ones, alternating, each run in a new process after
+  a warm-up run: "loop" is simulated time over the wall time of
   the tick loop (what ``hil sim`` reports as ``sim.realtime_factor``); "cell" over the wall time
   of the whole ``simulate()`` call (building the controller and the trace columns too: what one
   cell of a sweep costs before its metrics).
+* The profiles run on the pure-Python modules (the profiler does not see compiled code).
 * Profile of one more run under cProfile: the time of every function is given to the component
   whose module it is in (COMPONENTS); the time of any other code (numpy, scipy, the standard
   library, protocol helpers) goes to its callers in proportion to the time it spent for each.
@@ -30,9 +33,11 @@ from __future__ import annotations
 import argparse
 import cProfile
 import importlib
+import json
 import os
 import pstats
 import statistics
+import subprocess
 import sys
 import time
 from collections import Counter
@@ -45,6 +50,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from protocol import compiled  # noqa: E402
 from protocol.timing import TS_S  # noqa: E402
 from rig import config, scenario  # noqa: E402
 from rig.runs.sil import simulate  # noqa: E402
@@ -251,36 +257,89 @@ def print_entry_profile(costs: dict[str, tuple[float, float]], us_per_tick: floa
     print(f"{'total (unprofiled)':<46}{us_per_tick:>9.1f}{100.0:>7.1f}%")
 
 
+MODES = {"compiled": "0", "pure": "1"}  # mode -> protocol.compiled.PURE_ENV's value
+
+
+def measure(args: argparse.Namespace) -> tuple[dict, scenario.Scenario]:
+    """This process's configuration and scenario, and one warmed-up run's figures (JSON)."""
+    scen = scenario.load(args.scenario)
+    cfg = scen.config(config.load(REPO / "hil.toml"))
+    for item in args.set:  # --set wins over the scenario's [config], as in hil sim
+        config.apply_override(cfg, item)
+    config.validate(cfg, "--set")
+    return cfg, scen
+
+
+def child_run(args: argparse.Namespace, mode: str) -> dict[str, Any]:
+    """One warmed-up run in a new process with the modules of ``mode``: its figures."""
+    command = [sys.executable, __file__, args.scenario, "--child", "run",
+               *(f"--set={item}" for item in args.set)]
+    env = {**os.environ, compiled.PURE_ENV: MODES[mode]}
+    done = subprocess.run(command, env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def print_speed(figures: dict[str, list[dict[str, Any]]]) -> None:
+    """Real-time factors per mode (median, min, max) and the compiled/pure ratio."""
+    print(f"{'real-time factor':<28}{'median':>8}{'min':>8}{'max':>8}")
+    medians = {}
+    for mode, runs in figures.items():
+        for kind in ("loop", "cell"):
+            values = [run[kind] for run in runs]
+            medians[mode, kind] = statistics.median(values)
+            print(f"{kind + ', ' + runs[0]['mode']:<28}{medians[mode, kind]:>8.1f}"
+                  f"{min(values):>8.1f}{max(values):>8.1f}")
+    if len(figures) == 2:
+        print(f"{'ratio compiled/pure, cell':<28}"
+              f"{medians['compiled', 'cell'] / medians['pure', 'cell']:>8.2f}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", default="paper-nominal")
-    ap.add_argument("--runs", type=int, default=5, help="timed runs (default 5)")
+    ap.add_argument("--runs", type=int, default=5, help="timed runs per mode (default 5)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="configuration override, as for hil sim")
     ap.add_argument("--blas-threads", action="store_true",
                     help="keep the BLAS's threads (default: one thread, as a sweep's worker)")
+    ap.add_argument("--no-profile", action="store_true", help="real-time factors only")
+    ap.add_argument("--child", choices=("run", "profile"), help=argparse.SUPPRESS)
+    ap.add_argument("--us-per-tick", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if not args.blas_threads and any(os.environ.get(k) != v for k, v in ONE_THREAD.items()):
         # the BLAS reads its thread count when it loads: start again with it set
         again = sys.argv[1:] if argv is None else list(argv)
         os.execve(sys.executable, [sys.executable, __file__, *again],
                   {**os.environ, **ONE_THREAD})
-    scen = scenario.load(args.scenario)
-    cfg = scen.config(config.load(REPO / "hil.toml"))
-    for item in args.set:  # --set wins over the scenario's [config], as in hil sim
-        config.apply_override(cfg, item)
-    config.validate(cfg, "--set")
-    simulate(cfg, scen)  # warm-up: imports, caches
-    loop, cell = zip(*(run_once(cfg, scen) for _ in range(args.runs)), strict=True)
+    cfg, scen = measure(args)
     ticks = round(scen.duration_s / TS_S)
-    print(f"{args.scenario}: {scen.duration_s:g} s simulated, {ticks} ticks, {args.runs} runs")
-    print(f"{'real-time factor':<18}{'median':>8}{'min':>8}{'max':>8}")
-    for name, values in (("loop", loop), ("cell", cell)):
-        print(f"{name:<18}{statistics.median(values):>8.1f}{min(values):>8.1f}"
-              f"{max(values):>8.1f}")
-    us_per_tick = scen.duration_s / statistics.median(cell) / ticks * 1e6
-    print_profile(profile(cfg, scen), us_per_tick, ticks)
-    print_entry_profile(entry_point_profile(cfg, scen), us_per_tick, ticks)
+    if args.child == "run":
+        simulate(cfg, scen)  # warm-up: imports, caches
+        loop, cell = run_once(cfg, scen)
+        print(json.dumps({"loop": loop, "cell": cell, "mode": compiled.install()}))
+        return 0
+    if args.child == "profile":
+        print_profile(profile(cfg, scen), args.us_per_tick, ticks)
+        print_entry_profile(entry_point_profile(cfg, scen), args.us_per_tick, ticks)
+        return 0
+    print(f"{args.scenario}: {scen.duration_s:g} s simulated, {ticks} ticks, {args.runs} runs "
+          "per mode, alternating (each a new process, warmed up)")
+    figures: dict[str, list[dict[str, Any]]] = {mode: [] for mode in MODES}
+    for _ in range(args.runs):
+        for mode in MODES:
+            figures[mode].append(child_run(args, mode))
+    print_speed(figures)
+    if figures["compiled"][0]["mode"] != "compiled":
+        print("(no compiled build matches the source: python -m protocol.compiled)")
+    if not args.no_profile:
+        pure_cell = statistics.median(run["cell"] for run in figures["pure"])
+        us_per_tick = scen.duration_s / pure_cell / ticks * 1e6
+        print(f"\nwhere a tick's time goes, in the pure-Python modules (compiled code is not "
+              f"visible to the profiler): {us_per_tick:.1f} µs per tick")
+        sys.stdout.flush()
+        subprocess.run([sys.executable, __file__, args.scenario, "--child", "profile",
+                        f"--us-per-tick={us_per_tick}", *(f"--set={item}" for item in args.set)],
+                       env={**os.environ, compiled.PURE_ENV: "1"}, check=True)
     return 0
 
 

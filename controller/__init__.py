@@ -4,3 +4,7 @@ the controller process (node, drive commanding, delay fits beside the tick loop)
 
 May import protocol; knows nothing of the emulator's internals.
 """
+
+from protocol.compiled import install as _install_compiled
+
+_install_compiled()

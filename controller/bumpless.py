@@ -1,8 +1,8 @@
 """Bumpless retunes of the Smith predictor (MATH.md §7 note ii, docs/prelock.md): new parameters
 are installed at the start of a sample with F re-run over the stored history of e, D^α's memory
 made the one the new model's input history would have left, and what is left of a jump in θm*
-decaying with ``transfer_s``. A mixin of :class:`controller.smith.SmithPredictor`, whose state
-(history rings, F and D^α, the reference model) it works on.
+decaying with ``transfer_s``. The base of :class:`controller.smith.SmithPredictor`, which builds
+the state it works on (history rings, F and D^α, the reference model) and sets the model.
 """
 
 from __future__ import annotations
@@ -12,15 +12,48 @@ from typing import Any
 import numpy as np
 
 from controller.filter_f import refiltered_state
-from controller.fractional import FractionalDerivative
-from controller.model import ModelParams
-from controller.reference import reference_model
+from controller.fractional import FractionalDerivative, FractionalSettings
+from controller.model import ModelParams, ZohModel
+from controller.reference import ReferenceModel, reference_model
 
 
-class BumplessRetune:
+class BumplessRetune(ZohModel):
     """``_apply_retune`` and its history work, for the predictor that inherits it."""
 
-    __slots__ = ()
+    __slots__ = (
+        "ts_s", "predictor", "fractional", "params", "_transfer_gain", "_transfer", "_d",
+        "_inv_k", "_kd", "_fb", "_fs1", "_fs2", "_fs3", "_fs4", "_dalpha", "_pending", "_ref",
+        "_y0h", "_th", "_gh", "_ymh", "_xh", "_i", "_n", "_ne",
+    )
+    ts_s: float
+    predictor: str
+    fractional: FractionalSettings
+    params: ModelParams
+    _transfer_gain: float  # per-sample decay of the transfer term (0: none)
+    _transfer: float  # what is left of the last law change's jump in u − r [rad]
+    _d: int  # τ* in samples
+    _inv_k: float  # 1/k* [rad/(N·m)]
+    _kd: float
+    _fb: tuple[float, ...]  # F in direct form (controller.filter_f.direct_form)
+    _fs1: float
+    _fs2: float
+    _fs3: float
+    _fs4: float
+    _dalpha: FractionalDerivative
+    _pending: ModelParams | None
+    _ref: ReferenceModel | None
+    _y0h: list[float]  # history rings of y0, θm, the gauge, y_m and D^α's input, n long
+    _th: list[float]
+    _gh: list[float]
+    _ymh: list[float]
+    _xh: list[float]
+    _i: int  # the ring's slot of this sample
+    _n: int
+    _ne: int  # history samples F is re-run over on a retune
+
+    def _set_model(self, p: ModelParams) -> None:
+        """Install p's model, delay and F (the predictor's)."""
+        raise NotImplementedError
 
     def _input_now(self, theta_m_rad: float, gauge_nm: float) -> float:
         """D^α's input Kd·(ŷ − y_m) this sample would have with the installed parameters (no
@@ -34,14 +67,14 @@ class BumplessRetune:
         ref = self._ref
         return -self._dalpha.peek(x) - (0.0 if ref is None else ref.dalpha.peek(ref.kd * ref.y_m))
 
-    def _apply_retune(self, theta_m_rad: float, gauge_nm: float) -> None:
-        """Install the pending parameters at the start of this sample bumplessly. D^α's memory is
-        made the one the new model's input history would have left: with α and the reference
-        model kept, the change of that history is replayed and added to it (the long memory
-        from before stays); a new α or reference model gets a new D^α run over the history, and
-        the jump left in u decays with ``transfer_s``. With ``transfer_s`` = 0 and the law kept,
-        the jump of D^α's input goes into its memory (MATH.md §7 note ii)."""
-        p_new, p_old, self._pending = self._pending, self.params, None
+    def _apply_retune(self, p_new: ModelParams, theta_m_rad: float, gauge_nm: float) -> None:
+        """Install the pending parameters ``p_new`` at the start of this sample bumplessly.
+        D^α's memory is made the one the new model's input history would have left: with α and
+        the reference model kept, the change of that history is replayed and added to it (the
+        long memory from before stays); a new α or reference model gets a new D^α run over the
+        history, and the jump left in u decays with ``transfer_s``. With ``transfer_s`` = 0 and
+        the law kept, the jump of D^α's input goes into its memory (MATH.md §7 note ii)."""
+        p_old, self._pending = self.params, None
         # the current y0 belongs to this sample's history slot for both evaluations
         self._y0h[self._i] = self._x2
         x_old = self._input_now(theta_m_rad, gauge_nm)

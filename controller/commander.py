@@ -63,7 +63,10 @@ class SetPointLimiter:
         """hil.toml [drive] travel_rad, rate_limit_rad_s (the drive's envelope) and the DBC's
         ThetaMRef range."""
         margin = THETA_REF.scale
-        travel = min(cfg["drive"]["travel_rad"], THETA_REF.maximum, -THETA_REF.minimum)
+        lowest, highest = THETA_REF.minimum, THETA_REF.maximum
+        if lowest is None or highest is None:
+            raise ValueError("DRIVE_CMD.ThetaMRef: the DBC must give its range")
+        travel = min(cfg["drive"]["travel_rad"], highest, -lowest)
         return cls(travel - margin, cfg["drive"]["rate_limit_rad_s"] * ts_s - margin)
 
     def limit(self, tick: int, theta_m_ref_rad: float) -> float:

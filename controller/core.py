@@ -16,7 +16,7 @@ sensors are stale.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 from controller.smith import SmithPredictor
 from controller.supervisor import Supervisor
@@ -90,8 +90,9 @@ class ControllerCore:
         """Restarts since start: {reason: 'maneuver'|'error', tick}."""
         return self.supervisor.restart_events
 
-    TRACE_FIELDS = ("tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat",
-                    "omega_ratio", "tau_ratio", "omega_locked", "tau_locked", "identifying")
+    TRACE_FIELDS: ClassVar[tuple[str, ...]] = (
+        "tip_estimate_rad", "omega_hat", "k_hat", "tau_hat", "mu_hat", "omega_ratio", "tau_ratio",
+        "omega_locked", "tau_locked", "identifying")
 
     def trace_row(self) -> tuple[float, ...]:
         """The TRACE_FIELDS of this tick as floats: a cheap subset of :meth:`telemetry`."""

@@ -15,7 +15,6 @@ rad·s^(−α). The per-sample path uses plain Python floats only.
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -170,34 +169,40 @@ class FractionalDerivative:
 
     def peek(self, x: float) -> float:
         """The output :meth:`update` would give for the input x now, the memory untouched."""
-        return copy.deepcopy(self).update(x)
+        d = self._g * (x - self._x_prev) - self._a * self._y_prev
+        for section, s1 in zip(self._sections, self._s1, strict=True):
+            d = section[0] * d + s1
+        return d
 
     def replay(self, xs: Any) -> None:
         """Memory after the input history ``xs`` (oldest first), from rest at its first sample:
         a filter built mid-run starts as if it had run over that history."""
-        xs = np.asarray(xs, dtype=float)
-        self.reset_to(float(xs[0]))
-        if xs.size < 2:
-            return
-        # the derivative stage from rest at xs[0], then the sections from rest (as update does)
-        d, zd = signal.lfilter([self._g, -self._g], [1.0, self._a], xs[1:],
-                               zi=[-self._g * xs[0]])
-        sos = np.array([[b0, b1, b2, 1.0, a1, a2] for b0, b1, b2, a1, a2 in self._sections])
-        _, zf = signal.sosfilt(sos, d, zi=np.zeros((len(self._sections), 2)))
-        self._x_prev, self._y_prev = float(xs[-1]), float(d[-1])
-        self._s1 = [float(z) for z in zf[:, 0]]
-        self._s2 = [float(z) for z in zf[:, 1]]
+        self._x_prev, self._y_prev, self._s1, self._s2 = self._memory_after(xs)
 
     def add_response(self, dxs: Any) -> None:
         """Add to the memory the response to the input history ``dxs`` (oldest first, constant
         at its first value before it): by linearity the memory is then the one the input plus
         ``dxs`` would have left. :meth:`shift_memory` is the constant case."""
-        delta = copy.deepcopy(self)  # the same filter; replay sets its memory afresh
-        delta.replay(dxs)
-        self._x_prev += delta._x_prev
-        self._y_prev += delta._y_prev
-        self._s1 = [a + b for a, b in zip(self._s1, delta._s1, strict=True)]
-        self._s2 = [a + b for a, b in zip(self._s2, delta._s2, strict=True)]
+        x_prev, y_prev, s1, s2 = self._memory_after(dxs)
+        self._x_prev += x_prev
+        self._y_prev += y_prev
+        self._s1 = [a + b for a, b in zip(self._s1, s1, strict=True)]
+        self._s2 = [a + b for a, b in zip(self._s2, s2, strict=True)]
+
+    def _memory_after(self, xs: Any) -> tuple[float, float, list[float], list[float]]:
+        """(x_prev, y_prev, s1, s2) after the input history ``xs`` from rest at its first
+        sample; the filter's own memory untouched."""
+        xs = np.asarray(xs, dtype=float)
+        n = len(self._sections)
+        if xs.size < 2:
+            return float(xs[0]), 0.0, [0.0] * n, [0.0] * n
+        # the derivative stage from rest at xs[0], then the sections from rest (as update does)
+        d, _ = signal.lfilter([self._g, -self._g], [1.0, self._a], xs[1:],
+                              zi=[-self._g * xs[0]])
+        sos = np.array([[b0, b1, b2, 1.0, a1, a2] for b0, b1, b2, a1, a2 in self._sections])
+        _, zf = signal.sosfilt(sos, d, zi=np.zeros((n, 2)))
+        return (float(xs[-1]), float(d[-1]), [float(z) for z in zf[:, 0]],
+                [float(z) for z in zf[:, 1]])
 
     def shift_memory(self, dx: float) -> None:
         """Add a jump dx of the input to the memory, so that the jump produces no output kick.
@@ -234,7 +239,7 @@ class FractionalDerivative:
 
 
 def _check(
-    alpha: float, ts_s: float, wb: float, wh: float, order: int, pole: float
+    alpha: float, ts_s: float, wb: float, wh: float, order: float, pole: float
 ) -> None:
     """Raise ValueError naming the offending argument."""
     if not 0.0 < alpha < 2.0:

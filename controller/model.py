@@ -83,6 +83,11 @@ class ZohModel:
     """The state x of G* and its step x[k+1] = Ad x[k] + Bd u[k] (:func:`model_zoh`'s ``_ad``)."""
 
     __slots__ = ("_ad", "_x0", "_x1", "_x2", "_x3")
+    _ad: tuple[float, ...]
+    _x0: float
+    _x1: float
+    _x2: float
+    _x3: float
 
     def _advance(self, u: float) -> None:
         """x0[k+1] = Ad x0[k] + Bd u[k] (exact ZOH)."""

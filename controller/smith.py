@@ -37,23 +37,20 @@ from controller.filter_f import (
     rest_state,
 )
 from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
-from controller.model import ModelParams, ZohModel, check_params, model_zoh
+from controller.model import ModelParams, check_params, model_zoh
 from controller.noise import GaugeNoise, NoiseBudget
-from controller.reference import ReferenceModel, reference_model
+from controller.reference import reference_model
 from controller.tuning import Tunings
 
 PREDICTORS = ("filtered", "plain")
 F_HISTORY_TC = 20.0  # F is re-run over this many Tf of history on a retune
 
 
-class SmithPredictor(BumplessRetune, ZohModel):
+class SmithPredictor(BumplessRetune):
     """Smith predictor + Kd·D^α; ``step(r, theta_m, gauge) -> theta_m_ref`` per tick [rad]."""
 
     __slots__ = (
-        "ts_s", "predictor", "fractional", "max_delay_s", "params", "_transfer_gain",
-        "filter_rolloff_rad_s", "noise_budget", "gauge_noise",
-        "_d", "_inv_k", "_kd", "_fb", "_fs1", "_fs2", "_fs3", "_fs4", "_dalpha", "_transfer",
-        "_y0h", "_th", "_gh", "_i", "_n", "_ne", "_pending", "_ref", "_ymh", "_xh",
+        "max_delay_s", "filter_rolloff_rad_s", "noise_budget", "gauge_noise",
         "_started", "y_meas", "y_hat", "prediction_error", "u",
     )
 
@@ -90,9 +87,9 @@ class SmithPredictor(BumplessRetune, ZohModel):
         self.params = initial
         self._dalpha = FractionalDerivative.from_settings(initial.alpha, ts_s, fractional)
         self._set_model(initial)
-        self._ref: ReferenceModel | None = None  # built at the first sample, if params ask
+        self._ref = None  # built at the first sample, if params ask
         self._fs1 = self._fs2 = self._fs3 = self._fs4 = 0.0
-        self._pending: ModelParams | None = None
+        self._pending = None
         self._started = False
         self.y_meas = self.y_hat = self.prediction_error = self.u = math.nan
 
@@ -197,8 +194,9 @@ class SmithPredictor(BumplessRetune, ZohModel):
         """One tick: set point r [rad], encoder θm [rad], gauge Γ̂ [N·m] -> θm* [rad]."""
         if not self._started:
             self.reset(theta_m_rad, gauge_nm)
-        if self._pending is not None:
-            self._apply_retune(theta_m_rad, gauge_nm)
+        pending = self._pending
+        if pending is not None:
+            self._apply_retune(pending, theta_m_rad, gauge_nm)
         if self.gauge_noise is not None:
             self.gauge_noise.update(gauge_nm)
         n = self._n

@@ -4,3 +4,7 @@ listener). The physics and the drive run on plain numbers, so the SIL loop uses 
 
 May import protocol; knows nothing of the controller.
 """
+
+from protocol.compiled import install as _install_compiled
+
+_install_compiled()

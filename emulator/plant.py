@@ -121,6 +121,8 @@ def drive_gains(p: PlantParams) -> DriveGains:
 class FlexibleLinkPlant:
     """The plant advanced one tick at a time; ``step(theta_m_ref)`` applies a held set point."""
 
+    _x_floats: list[float] | None
+
     def __init__(self, params: PlantParams, ts_s: float) -> None:
         self.ts_s = ts_s
         self.x = np.zeros(N_STATES)
@@ -168,7 +170,7 @@ class FlexibleLinkPlant:
 
     def _floats(self) -> list[float]:
         """The state as floats: one x.tolist() per step, however often it is read."""
-        x = self._x_floats
+        x: list[float] | None = self._x_floats
         if x is None:
             x = self._x_floats = self._x.tolist()
         return x

@@ -1,6 +1,7 @@
 """What every flexhil process shares and nothing else: the DBC (the single source of frames and
 signals) with its codecs and E2E protection, timing constants, the Zenoh link's keys, payloads,
-endpoints, sessions and security settings, the fault registry, and the error types.
+endpoints, sessions and security settings, the fault registry, the error types, and the loader of
+the compiled per-tick modules (``compiled``).
 
 Imports nothing of flexhil's other packages.
 """

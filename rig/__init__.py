@@ -8,3 +8,7 @@ plugin), ``docs`` (the generated documentation) and ``cli`` (the ``hil`` command
 It holds no algorithm code: the plant is emulator's, the controller controller's, frames, link
 payloads, faults and errors protocol's. Nothing below rig imports it.
 """
+
+from protocol.compiled import install as _install_compiled
+
+_install_compiled()

@@ -18,8 +18,9 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import lru_cache, partial
+from typing import Any
 
 import numpy as np
 from scipy.signal import lfilter
@@ -37,6 +38,15 @@ class DelayEstimate:
     mu: float
     valid: bool
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        return _by_fields(self)
+
+
+def _by_fields(result: Any) -> tuple[Any, tuple[Any, ...]]:
+    """Pickled as a call with its fields: a fit's job and results cross to and from the fit
+    process (controller.fitting), and a compiled frozen dataclass has no default reduction."""
+    return type(result), tuple(getattr(result, f.name) for f in fields(result))
+
 
 INVALID = DelayEstimate(math.nan, math.nan, False)
 
@@ -53,6 +63,9 @@ class FitOutcome:
     duration_s: float
     reference_rel: float = math.nan
     excited: bool = True
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        return _by_fields(self)
 
 
 NOT_EXCITED = FitOutcome(INVALID, None, math.nan, 0.0, excited=False)
@@ -166,6 +179,9 @@ class OeProblem:
     zoh: bool
     reference: tuple[float, float] | None  # (τ, μ) [s] whose residual is reported too
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        return _by_fields(self)
+
     def scored(self, p: Sequence[float]) -> np.ndarray:
         """Scored model response of (τ, μ) = p."""
         return simulate_delayed_motor(self.u, p[0], p[1], self.ts)[self.score_from :]
@@ -191,7 +207,8 @@ class OeProblem:
     def solve(self) -> FitOutcome:
         """Warm-started bounded LM, re-gridded when the residual gate fails (MATH.md §3)."""
         start = time.perf_counter()
-        p, rel = (None, math.inf)
+        p: tuple[float, float] = (math.nan, math.nan)
+        rel = math.inf
         if self.warm is not None:
             p, rel = self.refine(self.warm)
         if rel > self.max_rel_residual:
@@ -209,7 +226,7 @@ class OeProblem:
         ref_rel = math.nan
         if self.reference is not None:
             tau_ref = self.reference[0] + (0.5 * self.ts if self.zoh else 0.0)
-            r = self.residual(np.array([tau_ref, self.reference[1]]))
+            r = self.residual((tau_ref, self.reference[1]))
             ref_rel = self._relative(float(r @ r), self.reference[1])
         return FitOutcome(est, warm, rel, time.perf_counter() - start, ref_rel)
 

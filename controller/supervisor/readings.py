@@ -5,12 +5,26 @@ sentinels' ratios, the motion onset, refused retunes and fit durations. A mixin 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from controller.supervisor.error_detector import ErrorDetector
+    from controller.supervisor.omega import OmegaChannel
+    from controller.supervisor.rest import MotionOnset
+    from controller.supervisor.retune import Retuner
+    from controller.supervisor.tau import TauChannel
+
 
 class SupervisorReadings:
     """Properties over the supervisor's channels (``_detector``, ``_omega``, ``_tau``,
     ``_onset``, ``_retuner``)."""
 
     __slots__ = ()
+    _detector: ErrorDetector
+    _omega: OmegaChannel
+    _tau: TauChannel
+    _onset: MotionOnset
+    _retuner: Retuner
 
     @property
     def pe_rms(self) -> float:

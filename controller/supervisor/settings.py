@@ -16,8 +16,11 @@ class Retunable(Protocol):
     """What the supervisor needs of the predictor (:class:`controller.smith.SmithPredictor`)."""
 
     params: Any
-    requested: Any  # the params a pending retune will install, else ``params``
     prediction_error: float
+
+    @property
+    def requested(self) -> Any:
+        """The params a pending retune will install, else ``params``."""
 
     def retune(
         self, omega: float, tau: float, mu: float, kd: float, alpha: float, k: float | None = None,

@@ -15,6 +15,7 @@ from typing import Any
 
 import tomli_w
 
+from protocol import compiled
 from rig.records import jsondoc
 from rig.scenario import Scenario
 
@@ -44,7 +45,8 @@ HIDDEN = "(hidden)"
 def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
     """Make the folder say what ran: ``config.toml`` (the effective configuration, after
     ``--set`` and the scenario's [config]), ``scenario.toml`` (the file as played) and
-    ``version.json`` (flexhil's version and git commit, the command line, Python, packages)."""
+    ``version.json`` (flexhil's version and git commit, the command line, Python, packages, and
+    whether the per-tick modules ran compiled)."""
     (folder / "config.toml").write_text(tomli_w.dumps(_without_secrets(cfg)))
     if scenario.path is not None and scenario.path.is_file():
         shutil.copyfile(scenario.path, folder / "scenario.toml")
@@ -53,6 +55,7 @@ def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
         "command": [_hide_secret(arg) for arg in sys.argv],
         "scenario_file": str(scenario.path) if scenario.path else None,
         "python": platform.python_version(), "platform": platform.platform(),
+        "modules": compiled.install(),
         "packages": {name: _version(name) for name in PACKAGES}})
 
 

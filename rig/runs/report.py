@@ -236,6 +236,7 @@ def _version(folder: Path) -> str:
         return ""
     rows = [["flexhil", v.get("flexhil")], ["git commit", v.get("git_commit")],
             ["python", v.get("python")], ["platform", v.get("platform")],
+            ["per-tick modules", v.get("modules")],
             ["command", shlex.join(v.get("command") or [])],
             *[[name, version] for name, version in (v.get("packages") or {}).items()]]
     return _table("Version", ["what", "version"], rows)

@@ -65,7 +65,8 @@ class SimResult:
     wall_s: float
     restarts: list[dict[str, Any]] = field(default_factory=list)
     cfg: dict[str, Any] = field(repr=False, default_factory=dict)
-    core: ControllerCore | None = field(repr=False, default=None)  # the controller at the end
+    core: Any = field(repr=False, default=None)  # the controller at the end (a ControllerCore
+    # or a controller under test adapted to one, controller.under_test.PythonCore)
     cut_short: bool = False  # interrupted (Ctrl-C) before the scenario's end
     safety: dict[str, int] = field(default_factory=dict)  # envelope counts (DESIGN §3)
     link: dict[str, float] = field(default_factory=dict)  # SimLink.summary, ticks filled, coasted
@@ -221,7 +222,7 @@ def _columns(rows: list[bytes], rig: _Rig) -> dict[str, np.ndarray]:
     data = np.frombuffer(b"".join(rows), dtype=float).reshape(-1, len(RECORDED)).copy()
     out = {name: data[:, i] for i, name in enumerate(RECORDED)}
     p = rig.params
-    out["omega_truth"] = p.omega_at(out["payload_kg"])
+    out["omega_truth"] = np.asarray(p.omega_at(out["payload_kg"]))
     out["k_truth"] = np.full(len(data), p.stiffness_nm_per_rad)
     out["mu_truth"] = np.full(len(data), p.mu_s)
     return out
