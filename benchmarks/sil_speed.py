@@ -287,7 +287,7 @@ def print_speed(figures: dict[str, list[dict[str, Any]]]) -> None:
         for kind in ("loop", "cell"):
             values = [run[kind] for run in runs]
             medians[mode, kind] = statistics.median(values)
-            print(f"{kind + ', ' + runs[0]['mode']:<28}{medians[mode, kind]:>8.1f}"
+            print(f"{kind + ', ' + mode:<28}{medians[mode, kind]:>8.1f}"
                   f"{min(values):>8.1f}{max(values):>8.1f}")
     if len(figures) == 2:
         print(f"{'ratio compiled/pure, cell':<28}"
