@@ -7,6 +7,9 @@ own frames skip the ids they send (see ``OwnEchoFilter``).
 
 from __future__ import annotations
 
+import errno
+import gc
+import logging
 import os
 from typing import Any
 
@@ -14,23 +17,48 @@ import can
 
 from protocol.errors import LinkError
 
+NO_ROUTE = (errno.ENODEV, errno.ENETUNREACH, errno.EADDRNOTAVAIL)
+
 
 def open_bus(bus_cfg: dict[str, Any]) -> can.BusABC:
     """A python-can bus for ``bus_cfg`` = {interface, channel, port, bitrate}; raises LinkError
-    when the backend cannot open it."""
+    (one line, with what to do where it is known) when the backend cannot open it."""
     interface = bus_cfg["interface"]
     channel = bus_cfg["channel"]
+    quiet = logging.getLogger("can.bus")  # the half-built bus's "not properly shut down"
+    was_disabled, quiet.disabled = quiet.disabled, True
     try:
-        if interface == "udp_multicast":
-            return can.Bus(interface="udp_multicast", channel=channel, port=bus_cfg["port"],
-                           fd=False)
-        if interface == "socketcan":
-            return can.Bus(interface="socketcan", channel=channel)
-        if interface == "virtual":
-            return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    except (can.CanError, OSError) as err:
-        raise LinkError(f"bus: cannot open {interface} {channel}: {err}") from None
+        try:
+            return _open(interface, channel, bus_cfg)
+        except (can.CanError, OSError) as err:
+            hint = _hint(interface, channel, err)
+            message = f"bus: cannot open {interface} {channel}: {err}{hint}"
+        gc.collect()  # the half-built bus goes while its warning is off
+    finally:
+        quiet.disabled = was_disabled
+    raise LinkError(message)
+
+
+def _open(interface: str, channel: str, bus_cfg: dict[str, Any]) -> can.BusABC:
+    if interface == "udp_multicast":
+        return can.Bus(interface="udp_multicast", channel=channel, port=bus_cfg["port"],
+                       fd=False)
+    if interface == "socketcan":
+        return can.Bus(interface="socketcan", channel=channel)
+    if interface == "virtual":
+        return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     raise ValueError(f"bus.interface = {interface!r}: must be udp_multicast, socketcan or virtual")
+
+
+def _hint(interface: str, channel: str, err: BaseException) -> str:
+    """What to do about a udp_multicast bus the host has no multicast route for."""
+    cause = err.__cause__ or err.__context__ or err
+    if interface != "udp_multicast" or getattr(cause, "errno", None) not in NO_ROUTE:
+        return ""
+    ipv6 = ":" in channel
+    route = "ip -6 route add ff00::/8 dev lo" if ipv6 else "ip route add 224.0.0.0/4 dev lo"
+    return (f" ({cause.strerror}): this host has no multicast route; the rig's processes share "
+            f"the bus on the loopback interface lo: `{route}` (as root) adds it")
 
 
 def bus_from_env(bus_cfg: dict[str, Any], var: str = "HIL_BUS") -> dict[str, Any]:
