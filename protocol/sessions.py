@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 from protocol.endpoints import split_endpoints
 from protocol.errors import LinkError
 from protocol.security import LinkSecurity
+from protocol.tls_probe import diagnose
 
 if TYPE_CHECKING:
     import zenoh
@@ -82,9 +83,26 @@ def open_session(endpoints: list[str], listen: bool = False,
         where = ",".join(endpoints)
         if listen:
             raise LinkError(f"{who}: cannot listen on {where}: {reason(err)}") from None
+        why = _tls_failure(endpoints, security)
+        if why is not None:
+            raise LinkError(f"{who}: cannot connect to the rig gateway at {why}") from None
         within = "" if connect_timeout_s is None else f" within {connect_timeout_s:g} s"
         raise LinkError(f"{who}: no rig gateway reachable at {where}{within} "
                         f"({reason(err)})") from None
+
+
+def _tls_failure(endpoints: list[str], security: LinkSecurity | None) -> str | None:
+    """"ENDPOINT: why" for the first TLS endpoint whose handshake fails (protocol.tls_probe)."""
+    if security is None or not security.on:
+        return None
+    for endpoint in security.endpoints(endpoints):
+        why = diagnose(endpoint, security)
+        if why is not None:
+            return f"{endpoint}: {why}"
+    if security.mode == "tls-password":
+        return (f"{','.join(endpoints)}: the TLS handshake passes: most likely the gateway "
+                f"refused the user name or password (link.security.user = {security.user!r})")
+    return None
 
 
 def client_session(cfg: dict[str, Any], who: str,

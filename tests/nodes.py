@@ -60,6 +60,11 @@ class Nodes:
                 return
         pytest.fail(f"hil {name}: no {RIG.alive(name)} within {timeout_s} s")
 
+    def alive(self, name: str, timeout_s: float) -> bool:
+        """Whether ``alive/<name>`` is there within ``timeout_s`` [s] (the gateway listening)."""
+        session = self._client()
+        return session is not None and wait_alive(session, RIG.alive(name), timeout_s)
+
     def _client(self) -> Any:
         """A Zenoh session to the test's gateway, once it listens (None before)."""
         if self._session is None:

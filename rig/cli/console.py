@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +15,7 @@ from rig.console.engine import Console, play, write_log
 from rig.process import stop_on_signals
 
 AFTER_POLL_S = 0.5
+WAIT_NOTICE_S = 5.0  # how often a waiting console says what it waits for
 
 
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
@@ -20,8 +23,10 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--script", default=None, metavar="SCENARIO",
                    help="play a scenario's reference and events (no terminal needed)")
     p.add_argument("--log", default=None, metavar="FILE", help="write the console log (JSON)")
-    p.add_argument("--after", default=None, metavar="PROCESS",
-                   help="start only once hil/<rig>/alive/PROCESS is there (e.g. controller)")
+    p.add_argument("--after", default=None, metavar="PROCESS[,...]",
+                   help="start only once hil/<rig>/alive/PROCESS is there; default with "
+                        "--script: controller (emulator when controller.kind = external); "
+                        "'none': at once")
     p.add_argument("--capture", default=None, metavar="FILE",
                    help="interactive: write the last screen as text at exit")
     p.set_defaults(func=run)
@@ -34,9 +39,8 @@ def run(args: argparse.Namespace) -> int:
     session = client_session(cfg, "console")
     stopping = [False]
     stop_on_signals(lambda: stopping.__setitem__(0, True))
-    if args.after:  # started beside that process (hil run): ready, but not before it is
-        while not (stopping[0] or wait_alive(session, keys.alive(args.after), AFTER_POLL_S)):
-            pass
+    for name in _awaited(args.after, scen is not None, cfg):
+        _wait_for(session, keys, name, stopping)
     token = session.liveliness().declare_token(keys.alive("console"))
     console = Console(session, keys, cfg["link"]["ack_timeout_s"])
     try:
@@ -53,3 +57,24 @@ def run(args: argparse.Namespace) -> int:
         token.undeclare()
         session.close()
     return 0
+
+
+def _awaited(after: str | None, scripted: bool, cfg: dict[str, Any]) -> list[str]:
+    """The processes to wait for: ``--after``'s, else a script's (the controller, or the
+    emulator with an external controller: a scenario played to nobody is lost)."""
+    if after is not None:
+        return [] if after == "none" else [n.strip() for n in after.split(",") if n.strip()]
+    if not scripted:
+        return []
+    return ["emulator" if cfg["controller"]["kind"] == "external" else "controller"]
+
+
+def _wait_for(session: Any, keys: LinkKeys, name: str, stopping: list[bool]) -> None:
+    """Poll hil/<rig>/alive/NAME, saying every WAIT_NOTICE_S what the console waits for."""
+    start = notice = time.monotonic()
+    while not (stopping[0] or wait_alive(session, keys.alive(name), AFTER_POLL_S)):
+        if time.monotonic() - notice >= WAIT_NOTICE_S:
+            notice = time.monotonic()
+            print(f"console: waiting for the {name} ({keys.alive(name)}) for "
+                  f"{notice - start:.0f} s; start it (hil {name}), or --after none",
+                  file=sys.stderr, flush=True)

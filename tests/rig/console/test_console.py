@@ -69,3 +69,22 @@ def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(nodes, tmp_
     assert np.isclose(ctl["reference_rad"][-1], 0.1)
     gateway = json.loads((tmp_path / "gateway.json").read_text())
     assert gateway["link"]["forward_delay_s"] == pytest.approx(0.56)
+
+
+def test_a_scripted_console_waits_for_the_controller_and_says_so(nodes):
+    """Started by hand before the controller, ``hil console --script`` does not play the
+    scenario to nobody: it waits, says what for, and plays once the controller is alive."""
+    nodes.start("gateway")
+    nodes.start("emulator", "--zenoh", alive=False)
+    console = nodes.start("console", "--script", "paper-nominal", alive=False)
+    log = nodes.log("console")
+    end = time.monotonic() + 30
+    while "waiting for the controller" not in log.read_text() and time.monotonic() < end:
+        assert console.poll() is None, log.read_text()
+        time.sleep(0.2)
+    said = log.read_text()
+    assert "waiting for the controller (hil/bench1/alive/controller)" in said, said
+    assert "hil controller" in said and "--after none" in said, said
+    assert not nodes.alive("console", 1.0), "it played before the controller"
+    nodes.start("controller")
+    nodes.wait_alive("console", console, 30.0)

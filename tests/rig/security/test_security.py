@@ -18,10 +18,11 @@ import can
 import pytest
 import zenoh
 
+from protocol.errors import LinkError
 from protocol.frames import message
 from protocol.link import FaultCommand, LinkKeys
 from protocol.security import LinkSecurity
-from protocol.sessions import session_config, wait_alive
+from protocol.sessions import client_session, session_config, wait_alive
 from rig import config
 from rig.console.faults import FaultTimeout, send_fault
 from tests.conftest import REPO, start_hil, stop
@@ -248,3 +249,42 @@ def test_gateway_warns_when_security_is_off_on_an_endpoint_beyond_loopback(port,
     quiet = hil("gateway", "--duration", "1", "--quiet", "--set",
                 f"link.endpoint=tcp/127.0.0.1:{link_port}", "--set", f"bus.port={port}")
     assert quiet.returncode == 0 and "WARNING" not in quiet.stdout + quiet.stderr
+
+
+def connect_error(cfg: dict) -> str:
+    """The LinkError a console-side session gets with ``cfg``'s endpoint and credentials."""
+    with pytest.raises(LinkError) as caught:
+        client_session(cfg, "console", connect_timeout_s=1.0).close()
+    return str(caught.value)
+
+
+def test_a_failed_tls_connection_says_why(port, tmp_path, keys):
+    """Zenoh says only "Timeout!"; the console side names the cause: the gateway's certificate
+    does not name the host dialled (127.0.0.2: the keys have only the default host names), it
+    is not signed by the client's CA, or the gateway refused the client's certificate."""
+    sets = gateway_sets(port, "mtls", keys)
+    sets[0] = f"link.endpoint=tcp/127.0.0.2:{port - 20000}"
+    gateway = start("gateway", port, tmp_path, sets)
+    try:
+        wait_log(tmp_path / "gateway.log", "ACL default deny")
+        said = connect_error(client(port, "mtls", keys, sets[0]))
+        assert "does not name 127.0.0.2 (it names localhost, 127.0.0.1, ::1)" in said, said
+        assert "hil keys --hosts" in said and "Timeout" not in said, said
+
+        other = keys / "other-ca"
+        said = connect_error(client(port, "mtls", keys, sets[0], "link.security.ca_file="
+                                       f"{other / 'ca.pem'}"))
+        assert "not trusted by this client's CA" in said, said
+    finally:
+        stop(gateway)
+    gateway = start("gateway", port, tmp_path, gateway_sets(port, "mtls", keys))
+    try:
+        wait_log(tmp_path / "gateway.log", "ACL default deny")
+        said = connect_error(client(port, "mtls", keys, "link.security.connect_cert_file="
+                                       f"{other / 'console.pem'}", "link.security."
+                                       f"connect_key_file={other / 'console-key.pem'}"))
+        assert "the gateway refused this client's certificate" in said, said
+        assert "its CA did not sign this client's certificate" in said, said
+        assert client_session(client(port, "mtls", keys), "console").close() is None
+    finally:
+        stop(gateway)
