@@ -10,18 +10,21 @@
 * ``auto``: ``off`` when every endpoint is loopback and plain, ``mtls`` otherwise.
 
 With security on, ``tcp/HOST:PORT`` endpoints become ``tls/HOST:PORT`` and the gateway (the only
-listener) enables an access-control list, default deny: the console identity may do anything
-under ``hil/<rig>/**``; any other authenticated identity (a monitor) may only subscribe, query
-and receive there, so its puts on ``can/down``, ``ref`` and ``fault/**`` are dropped.
-Every process builds its Zenoh config through ``LinkSecurity.from_config(cfg)`` and
-``protocol.link.session_config(..., security=...)``; rig-side processes other than the gateway
-(the emulator's fault listener) connect as the console identity, as they publish ``fault/ack``.
+listener) enables an access-control list, default deny. Every process connects as the identity
+of its role (ROLES: console, controller, rig, monitor), each with its own certificate (or user
+and password), and may put only what that role sends (RIGHTS): the console the operator
+reference and fault requests, the controller frames and its telemetry, the rig fault
+acknowledgements, ground truth and its records; every authenticated identity may subscribe,
+query and receive under ``hil/<rig>/**``, so a monitor's puts are dropped. With ``keys_dir``
+(``hil keys --out``) a process finds its own files there by its identity: no host needs another
+identity's private key. Every process builds its Zenoh config through
+``LinkSecurity.from_config(cfg, role=...)`` and ``protocol.sessions.session_config``.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,6 +41,13 @@ ACL_MESSAGES = ("put", "delete", "declare_subscriber", "declare_queryable", "que
 READ_MESSAGES = ("declare_subscriber", "query", "liveliness_query",
                  "declare_liveliness_subscriber")
 PROTECTED = ("can/down", "ref", "fault/**")
+ROLES = ("console", "controller", "rig", "monitor")
+RIGHTS = {  # role -> (keys it may put, keys it may answer queries on, its liveliness tokens)
+    "console": (("ref", "fault/**"), (), ("alive/console",)),
+    "controller": (("can/down", "telemetry/controller"), (), ("alive/*",)),
+    "rig": (("fault/ack", "telemetry/truth/**", "records/**"), ("records/**",),
+            ("alive/emulator", "alive/rig")),
+}
 KEYS_HINT = "generate a test set with `hil keys`"
 
 
@@ -62,13 +72,22 @@ class LinkSecurity:
     user: str = ""
     password: str = ""
     dictionary_file: str = ""
+    keys_dir: str = ""
     console_identity: str = "console"
+    controller_identity: str = "controller"
+    rig_identity: str = "rig"
+    role: str = "console"
     requested: str = "off"
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any], endpoints: list[str] | None = None) -> LinkSecurity:
+    def from_config(cls, cfg: dict[str, Any], endpoints: list[str] | None = None,
+                    role: str = "console") -> LinkSecurity:
         """The security of ``cfg`` (validated hil.toml) for ``endpoints`` (default
-        ``link.endpoint``); ``auto`` becomes ``off`` on plain loopback endpoints, else mtls."""
+        ``link.endpoint``) of a process in ``role`` (ROLES; the gateway's is ignored); ``auto``
+        becomes ``off`` on plain loopback endpoints, else mtls. Files left empty are taken from
+        ``keys_dir`` by the role's identity (``hil keys`` names)."""
+        if role not in ROLES:
+            raise ValueError(f"role {role!r}: must be one of {ROLES}")
         sec = dict(cfg["link"].get("security") or {"mode": "off"})
         endpoints = split_endpoints(endpoints or cfg["link"]["endpoint"])
         requested = sec.pop("mode", "off")
@@ -79,9 +98,32 @@ class LinkSecurity:
             plain_loopback = all(is_loopback(e) and not e.startswith("tls/") for e in endpoints)
             mode = "off" if plain_loopback else SECURE_DEFAULT
         fields = {k: str(v) for k, v in sec.items() if k in cls.__dataclass_fields__}
-        out = cls(mode=mode, rig=cfg["rig"]["name"], requested=requested, **fields)
+        out = cls(mode=mode, rig=cfg["rig"]["name"], requested=requested, role=role, **fields)
+        out = out._from_keys_dir()
         out.endpoints(endpoints)  # reject endpoints the mode cannot carry
         return out
+
+    @property
+    def identity(self) -> str:
+        """The identity this process connects as: its role's (``<role>_identity``)."""
+        return str(getattr(self, f"{self.role}_identity", self.role))
+
+    def _from_keys_dir(self) -> LinkSecurity:
+        """Empty file settings (and a tls-password client's user and password) from
+        ``keys_dir``: ca.pem, gateway.pem, <identity>.pem, <identity>.password ..."""
+        if not self.keys_dir:
+            return self
+        base, me = Path(self.keys_dir), self.identity
+        defaults = {"ca_file": "ca.pem", "listen_cert_file": "gateway.pem",
+                    "listen_key_file": "gateway-key.pem", "dictionary_file": "passwords.txt",
+                    "connect_cert_file": f"{me}.pem", "connect_key_file": f"{me}-key.pem"}
+        found = {k: str(base / name) for k, name in defaults.items() if not getattr(self, k)}
+        if self.mode == "tls-password" and not self.user:
+            found["user"] = me
+        password = base / f"{me}.password"
+        if self.mode == "tls-password" and not self.password and password.is_file():
+            found["password"] = password.read_text().strip()
+        return replace(self, **found)
 
     @property
     def on(self) -> bool:
@@ -158,27 +200,34 @@ class LinkSecurity:
         return {"user": self._text("user"), "password": self._text("password")}
 
     def acl(self) -> dict[str, Any]:
-        """The gateway's ``access_control``: default deny; the console identity may do anything
-        under ``hil/<rig>/**``, any other authenticated identity only read there."""
-        scope = [f"hil/{self.rig}/**"]
+        """The gateway's ``access_control``: default deny; each role's identity may put (and
+        answer, and hold liveliness tokens) only on its RIGHTS, every authenticated identity
+        subscribe, query and receive under ``hil/<rig>/**``."""
+        scope = f"hil/{self.rig}"
         ident = "cert_common_names" if self.mode == "mtls" else "usernames"
-        return {
-            "enabled": True,
-            "default_permission": "deny",
-            "rules": [
-                {"id": "command", "permission": "allow", "flows": ["ingress", "egress"],
-                 "messages": list(ACL_MESSAGES), "key_exprs": scope},
-                {"id": "read", "permission": "allow", "flows": ["ingress"],
-                 "messages": list(READ_MESSAGES), "key_exprs": scope},
-                {"id": "deliver", "permission": "allow", "flows": ["egress"],
-                 "messages": list(ACL_MESSAGES), "key_exprs": scope},
-            ],
-            "subjects": [{"id": "console", ident: [self.console_identity]},
-                         {"id": "authenticated"}],
-            "policies": [{"id": "console", "rules": ["command"], "subjects": ["console"]},
-                         {"id": "others", "rules": ["read", "deliver"],
-                          "subjects": ["authenticated"]}],
-        }
+        rules: list[dict[str, Any]] = [
+            {"id": "read", "permission": "allow", "flows": ["ingress"],
+             "messages": list(READ_MESSAGES), "key_exprs": [f"{scope}/**"]},
+            {"id": "deliver", "permission": "allow", "flows": ["egress"],
+             "messages": list(ACL_MESSAGES), "key_exprs": [f"{scope}/**"]},
+        ]
+        subjects: list[dict[str, Any]] = [{"id": "authenticated"}]
+        policies: list[dict[str, Any]] = [{"id": "everyone", "rules": ["read", "deliver"],
+                                           "subjects": ["authenticated"]}]
+        for role, (puts, answers, tokens) in RIGHTS.items():
+            grants = [("put", ["put", "delete"], puts), ("answer", ["declare_queryable", "reply"],
+                      answers), ("alive", ["liveliness_token"], tokens)]
+            ids = []
+            for name, messages, keys in grants:
+                if keys:
+                    ids.append(f"{role}-{name}")
+                    rules.append({"id": ids[-1], "permission": "allow", "flows": ["ingress"],
+                                  "messages": messages,
+                                  "key_exprs": [f"{scope}/{k}" for k in keys]})
+            subjects.append({"id": role, ident: [str(getattr(self, f"{role}_identity"))]})
+            policies.append({"id": role, "rules": ids, "subjects": [role]})
+        return {"enabled": True, "default_permission": "deny", "rules": rules,
+                "subjects": subjects, "policies": policies}
 
     def apply(self, cfg: zenoh.Config, listen: bool) -> None:
         """Insert TLS, authentication and (on the gateway) the ACL into ``cfg``."""
@@ -200,8 +249,16 @@ class LinkSecurity:
                else "TLS + user/password, identity = user name")
         if not listen:
             who = self.user if self.mode == "tls-password" else Path(self.connect_cert_file).name
-            return f"security {self.mode} ({how}) as {who}"
-        keys = ", ".join(f"hil/{self.rig}/{k}" for k in PROTECTED)
-        return (f"security {self.mode} ({how}); ACL default deny: '{self.console_identity}' may "
-                f"put/declare under hil/{self.rig}/**, other authenticated identities may only "
-                f"subscribe/query (their puts on {keys} are dropped)")
+            return f"security {self.mode} ({how}) as {who} ({self.role})"
+        return (f"security {self.mode} ({how}); ACL default deny: puts under hil/{self.rig}/ "
+                f"only by {self.rights()}; every authenticated identity may subscribe/query")
+
+    def role_of(self, identity: str | None) -> str | None:
+        """The role (RIGHTS) whose identity ``identity`` is, None for a read-only one."""
+        return next((role for role in RIGHTS if getattr(self, f"{role}_identity") == identity),
+                    None)
+
+    def rights(self, role: str | None = None) -> str:
+        """"'console' on ref, fault/**; ..." for every role (or one)."""
+        return "; ".join(f"'{getattr(self, r + '_identity')}' on " + ", ".join(RIGHTS[r][0])
+                         for r in RIGHTS if role in (None, r))

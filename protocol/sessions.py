@@ -105,12 +105,12 @@ def _tls_failure(endpoints: list[str], security: LinkSecurity | None) -> str | N
     return None
 
 
-def client_session(cfg: dict[str, Any], who: str,
-                   connect_timeout_s: float | None = 5.0) -> zenoh.Session:
+def client_session(cfg: dict[str, Any], who: str, connect_timeout_s: float | None = 5.0,
+                   role: str = "console") -> zenoh.Session:
     """A client session to the gateway of a validated hil.toml (``link.endpoint``,
-    ``[link.security]``)."""
+    ``[link.security]``) as the identity of ``role`` (protocol.security.ROLES)."""
     return open_session(split_endpoints(cfg["link"]["endpoint"]), False,
-                        LinkSecurity.from_config(cfg), connect_timeout_s, who)
+                        LinkSecurity.from_config(cfg, role=role), connect_timeout_s, who)
 
 
 def wait_alive(session: Any, key: str, timeout_s: float) -> bool:

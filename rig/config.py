@@ -75,7 +75,10 @@ RULES: dict[str, tuple[type, Any]] = {
     "link.security.user": (str, None),
     "link.security.password": (str, None),
     "link.security.dictionary_file": (str, None),
+    "link.security.keys_dir": (str, None),
     "link.security.console_identity": (str, "nonempty"),
+    "link.security.controller_identity": (str, "nonempty"),
+    "link.security.rig_identity": (str, "nonempty"),
     "gateway.spin_s": (float, (0.0, 0.002)),
     "gateway.realtime_priority": (int, (0, 99)),
     "estimator.delay_method": (str, ("exact", "pade")),
@@ -156,7 +159,8 @@ RULES: dict[str, tuple[type, Any]] = {
 RULES.update({kind.config_key: (float, (kind.low, kind.high)) for kind in FAULTS.values()
               if kind.config_key})
 """The keys a fault changes at run time take the fault's range (protocol.faults)."""
-PATH_KEYS = tuple(k for k in RULES if k.startswith("link.security.") and k.endswith("_file"))
+PATH_KEYS = tuple(k for k in RULES if k.startswith("link.security.")
+                  and (k.endswith("_file") or k.endswith("_dir")))
 """File paths: relative ones are taken from the config file's folder (from the working
 directory when given with --set); an empty one means unset."""
 

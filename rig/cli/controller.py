@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
     bus = open_controller_bus(cfg, args.site)
     try:
-        session = client_session(cfg, "controller")
+        session = client_session(cfg, "controller", role="controller")
     except LinkError:
         bus.shutdown()
         raise

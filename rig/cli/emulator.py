@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         from protocol.security import LinkSecurity
 
         faults = FaultListener(node, cfg["rig"]["name"], split_endpoints(cfg["link"]["endpoint"]),
-                               security=LinkSecurity.from_config(cfg)).start()
+                               security=LinkSecurity.from_config(cfg, role="rig")).start()
     stop_on_signals(node.stop)
     if not args.quiet:
         bus_cfg = cfg["bus"]

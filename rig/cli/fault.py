@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--timeout = {timeout_s:g}: must be > 0")
     security = LinkSecurity.from_config(cfg)
     note = (f"; security {security.mode}: only the identity '{security.console_identity}' may "
-            "send faults" if security.on else "")
+            f"send faults (this one: '{security.identity}')" if security.on else "")
     session = client_session(cfg, f"fault {cmd.kind}", cfg["link"]["connect_timeout_s"])
     try:
         ack = send_fault(session, LinkKeys(cfg["rig"]["name"]), cmd, timeout_s, note)

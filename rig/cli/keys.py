@@ -19,10 +19,11 @@ from rig.security.keys import (
 def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     p = subparsers.add_parser(
         "keys", help="generate a local CA, gateway and client certificates for a test setup",
-        description="Writes ca.pem, gateway.pem, NAME.pem per identity (keys *-key.pem, mode "
-                    "0600) and passwords.txt into --out, then prints the [link.security] lines "
-                    "for hil.toml. The identity 'console' (else the first name) is the one "
-                    "allowed to command the rig. An existing CA in --out is reused.")
+        description="Writes ca.pem, gateway.pem, NAME.pem per identity (keys *-key.pem and "
+                    "NAME.password, mode 0600) and passwords.txt into --out, then prints the "
+                    "[link.security] lines for hil.toml and which files each host needs. Each "
+                    "process connects as its role's identity (console, controller, rig; others "
+                    "read only). An existing CA in --out is reused.")
     p.add_argument("--out", default="keys", metavar="DIR", help="output folder (default ./keys)")
     p.add_argument("--names", default=",".join(DEFAULT_NAMES), metavar="A,B,...",
                    help=f"client identities (default {','.join(DEFAULT_NAMES)})")

@@ -22,7 +22,13 @@ CA_CERT, CA_KEY = "ca.pem", "ca-key.pem"
 SERVER_NAME = "gateway"
 DICTIONARY = "passwords.txt"
 IDENTITY = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-DEFAULT_NAMES = ("console", "monitor")
+DEFAULT_NAMES = ("console", "controller", "rig", "monitor")  # protocol.security.ROLES
+HOST_FILES = {  # which host gets which files: no host holds another's private key
+    "rig host": ("ca.pem", "gateway.pem", "gateway-key.pem", DICTIONARY, "rig.pem", "rig-key.pem",
+                 "rig.password"),
+    "console host": ("ca.pem", "console.pem", "console-key.pem", "console.password",
+                     "controller.pem", "controller-key.pem", "controller.password"),
+}
 DEFAULT_HOSTS = ("localhost", "127.0.0.1", "::1")
 
 
@@ -215,34 +221,28 @@ def _write_all(out: Path, names: list[str], hosts: list[str], days: int) -> KeyS
         keys.clients[name] = (cert, key)
         passwords[name] = secrets.token_urlsafe(18)
         keys.passwords[name] = passwords[name]
+        _write(out / f"{name}.password", (passwords[name] + "\n").encode(), private=True)
     _write(keys.dictionary, "".join(f"{u}:{p}\n" for u, p in passwords.items()).encode(),
            private=True)
     return keys
 
 
 def toml_snippet(keys: KeySet, console: str) -> str:
-    """The ``[link.security]`` lines for hil.toml (mTLS, the secure default) and the
-    alternatives per identity."""
-    cert, key = keys.clients[console] if console in keys.clients else (
-        keys.out / f"{console}.pem", keys.out / f"{console}-key.pem")
+    """The ``[link.security]`` lines for hil.toml (mTLS, the secure default): every process
+    finds its own files in ``keys_dir`` by its identity; and which files each host needs."""
     lines = [
         "[link.security]",
         'mode = "mtls"                   # or "tls-password"; endpoint becomes tls/HOST:PORT',
-        f'ca_file = "{keys.ca}"',
-        f'listen_cert_file = "{keys.server_cert}"',
-        f'listen_key_file = "{keys.server_key}"',
-        f'connect_cert_file = "{cert}"',
-        f'connect_key_file = "{key}"',
-        f'user = "{console}"',
-        f'password = "{keys.passwords.get(console, "")}"',
-        f'dictionary_file = "{keys.dictionary}"',
-        f'console_identity = "{console}"',
+        f'keys_dir = "{keys.out}"        # on each host: the folder with its files (below)',
     ]
-    others = [n for n in keys.clients if n != console]
+    if console != "console":
+        lines.append(f'console_identity = "{console}"')
+    for host, files in HOST_FILES.items():
+        present = [name for name in files if (keys.out / name).is_file()]
+        lines.append(f"# {host}: {' '.join(present)}")
+    others = [n for n in keys.clients if n not in ("console", "controller", "rig")]
     for name in others:
-        c, k = keys.clients[name]
-        lines.append(f"# {name}: --set link.security.connect_cert_file={c} --set "
-                     f"link.security.connect_key_file={k} (mtls) or --set "
-                     f"link.security.user={name} --set link.security.password="
-                     f"{keys.passwords[name]} (tls-password)")
+        lines.append(f"# {name} (read only): {name}.pem {name}-key.pem {name}.password; "
+                     f"connect with --set link.security.connect_cert_file=<dir>/{name}.pem "
+                     f"--set link.security.connect_key_file=<dir>/{name}-key.pem")
     return "\n".join(lines)

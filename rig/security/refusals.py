@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from protocol.security import LinkSecurity
+from protocol.security import RIGHTS, LinkSecurity
 
 ZENOH_LOG_FILTER = ",".join((
     "warn",
@@ -134,24 +134,21 @@ class RefusalLog:
         return f"a session from {peer} (zid {zid})"
 
     def _role(self, identity: str | None) -> str:
-        if self.security.mode == "mtls":
-            return ("the console identity: may command" if identity ==
-                    self.security.console_identity else
-                    "not the console identity: read-only (its puts are dropped by the ACL)")
-        return ("user name not reported by Zenoh: only the user "
-                f"'{self.security.console_identity}' may command")
+        if self.security.mode != "mtls":
+            return f"user name not reported by Zenoh: puts only by {self.security.rights()}"
+        role = self.security.role_of(identity)
+        if role is None:
+            return "no role's identity: read-only (its puts are dropped by the ACL)"
+        return f"the {role} identity: may put {', '.join(RIGHTS[role][0])}"
 
     def _suspects(self) -> str:
         with self._lock:
             links = dict(self._links)
-        console = self.security.console_identity
         if self.security.mode == "mtls":
-            others = [f"'{ident}' from {peer}" for ident, peer in links.values()
-                      if ident != console]
-            return ", ".join(others) or "a session already gone"
+            sessions = [f"'{ident}' from {peer}" for ident, peer in links.values()]
+            return "one of " + (", ".join(sessions) or "the sessions already gone")
         sessions = [f"{peer} (zid {zid})" for zid, (_, peer) in links.items()]
-        return ("a session that is not the user '" + console + "'; connected: "
-                + (", ".join(sessions) or "none"))
+        return "a session; connected: " + (", ".join(sessions) or "none")
 
     # -- Zenoh's log ------------------------------------------------------------------------------
 
@@ -217,7 +214,6 @@ class RefusalLog:
             if not n or (not force and now - self._last_report < REPORT_PERIOD_S):
                 return
             self._pending_drops, self._last_report = 0, now
-        keys = ", ".join(f"hil/{self.security.rig}/{k}" for k in ("can/down", "ref", "fault/**"))
         self.log(f"security: ACL refused {n} message{'s' if n > 1 else ''} from "
-                 f"{self._suspects()} (only '{self.security.console_identity}' may put on "
-                 f"{keys})")
+                 f"{self._suspects()} (puts under hil/{self.security.rig}/ only by "
+                 f"{self.security.rights()})")

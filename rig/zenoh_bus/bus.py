@@ -54,7 +54,7 @@ class ZenohBus(can.BusABC):
                  side: str = "console", config: str | None = None,
                  connect_timeout_s: float | None = None, timestamps: str = "arrival",
                  receive_own_messages: bool = False, alive: str | None = None,
-                 security: LinkSecurity | None = None,
+                 security: LinkSecurity | None = None, role: str = "controller",
                  can_filters: can.typechecking.CanFilters | None = None, **kwargs: Any) -> None:
         """Open a Zenoh session to the rig.
 
@@ -71,6 +71,8 @@ class ZenohBus(can.BusABC):
         :param alive: declare the liveliness token ``hil/<rig>/alive/<alive>``.
         :param security: TLS and credentials of the link (default from hil.toml
             ``[link.security]`` when a hil.toml is read, else off).
+        :param role: whose identity the hil.toml's security connects as (``controller``: may
+            put frames; ``monitor``: read only; protocol.security.ROLES).
         """
         if side not in SIDES:
             raise ValueError(f"side = {side!r}: must be one of {', '.join(SIDES)}")
@@ -92,7 +94,7 @@ class ZenohBus(can.BusABC):
             raise can.CanInitializationError(f"zenoh: {err}") from None
         try:
             if security is None and cfg is not None:
-                security = LinkSecurity.from_config(cfg, self.endpoints)
+                security = LinkSecurity.from_config(cfg, self.endpoints, role)
             if security is not None:
                 self.endpoints = security.endpoints(self.endpoints)
         except ConfigError as err:
@@ -252,6 +254,6 @@ def open_link_bus(cfg: dict[str, Any]) -> ZenohBus:
     try:
         return ZenohBus(channel=f"hil/{cfg['rig']['name']}", endpoint=cfg["link"]["endpoint"],
                         connect_timeout_s=cfg["link"]["connect_timeout_s"],
-                        security=LinkSecurity.from_config(cfg))
+                        security=LinkSecurity.from_config(cfg, role="controller"))
     except can.CanInitializationError as err:
         raise LinkError(str(err)) from None

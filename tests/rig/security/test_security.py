@@ -42,9 +42,14 @@ def hil(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def keys(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("keys")
-    proc = hil("keys", "--out", str(out), "--names", "console,monitor")
+    proc = hil("keys", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert '[link.security]' in proc.stdout and f'ca_file = "{out / "ca.pem"}"' in proc.stdout
+    assert '[link.security]' in proc.stdout and f'keys_dir = "{out}"' in proc.stdout
+    assert "# console host: ca.pem console.pem console-key.pem console.password controller.pem" \
+        in proc.stdout, proc.stdout
+    assert "# rig host: ca.pem gateway.pem gateway-key.pem passwords.txt rig.pem" in proc.stdout
+    for name in ("console", "controller", "rig", "monitor"):
+        assert (out / f"{name}.password").stat().st_mode & 0o077 == 0, name
     other = out / "other-ca"     # a second CA: its "console" certificate is a forgery
     assert hil("keys", "--out", str(other), "--names", "console").returncode == 0
     return out
@@ -56,14 +61,8 @@ def passwords(keys: Path) -> dict[str, str]:
 
 def gateway_sets(port: int, mode: str, keys: Path) -> list[str]:
     sets = [f"link.endpoint=tcp/127.0.0.1:{port - 20000}", "link.forward_delay_s=0.0",
-            f"link.security.mode={mode}", f"link.security.ca_file={keys / 'ca.pem'}",
-            f"link.security.listen_cert_file={keys / 'gateway.pem'}",
-            f"link.security.listen_key_file={keys / 'gateway-key.pem'}",
-            f"link.security.dictionary_file={keys / 'passwords.txt'}",
-            f"link.security.connect_cert_file={keys / 'console.pem'}",
-            f"link.security.connect_key_file={keys / 'console-key.pem'}",
-            "link.security.user=console", f"link.security.password={passwords(keys)['console']}"]
-    return sets
+            f"link.security.mode={mode}", f"link.security.keys_dir={keys}"]
+    return sets  # every process finds its own identity's files there
 
 
 def client(port: int, mode: str, keys: Path, *sets: str) -> dict:
@@ -90,9 +89,10 @@ def wait_log(path: Path, text: str, timeout_s: float = 15.0) -> str:
 
 
 def bus_of(cfg: dict) -> can.BusABC:
-    """A console-side python-can bus with ``cfg``'s credentials, once can/up flows."""
+    """A console-side python-can bus with ``cfg``'s credentials (the controller's, unless
+    ``cfg`` names its files), once can/up flows."""
     bus = can.Bus(interface="zenoh", channel="hil/bench1", endpoint=cfg["link"]["endpoint"],
-                  connect_timeout_s=10.0, security=LinkSecurity.from_config(cfg))
+                  connect_timeout_s=10.0, security=LinkSecurity.from_config(cfg, role="controller"))
     end = time.monotonic() + 10
     while time.monotonic() < end:
         frame = bus.recv(0.2)
@@ -119,7 +119,9 @@ def cannot_connect(cfg: dict) -> None:
                                   connect_timeout_s=1.0, security=security)).close()
 
 
-def test_mtls_only_the_console_certificate_commands(port, tmp_path, keys, test_bus):
+def test_mtls_each_identity_puts_only_what_its_role_sends(port, tmp_path, keys, test_bus):
+    """The monitor reads only; the console may send faults but no frames; the controller's
+    frames reach the rig bus (each process with its own certificate from keys_dir)."""
     gateway = start("gateway", port, tmp_path, gateway_sets(port, "mtls", keys),
                     "--summary", str(tmp_path / "gateway.json"))
     log_path = tmp_path / "gateway.log"
@@ -144,11 +146,18 @@ def test_mtls_only_the_console_certificate_commands(port, tmp_path, keys, test_b
         session.close()
         monitor.shutdown()
         log = wait_log(log_path, "ACL refused")
-        # the console: the same actions work
-        console = bus_of(client(port, "mtls", keys))
+        # the console's certificate sends no frames; the controller's (the bus's role) does
+        console = bus_of(client(port, "mtls", keys,
+                                f"link.security.connect_cert_file={keys / 'console.pem'}",
+                                f"link.security.connect_key_file={keys / 'console-key.pem'}"))
         console.send(can.Message(arbitration_id=PROBE_ID, data=b"console", is_extended_id=False))
-        assert probes(test_bus, 1.0) == [b"console"]
+        assert probes(test_bus, 1.0) == []
         console.shutdown()
+        controller = bus_of(client(port, "mtls", keys))
+        controller.send(can.Message(arbitration_id=PROBE_ID, data=b"ctrl",
+                                    is_extended_id=False))
+        assert probes(test_bus, 1.0) == [b"ctrl"]
+        controller.shutdown()
         assert hil("fault", "delay", "0.3", *sum((["--set", s] for s in gateway_sets(
             port, "mtls", keys)), [])).returncode == 0
     finally:
@@ -157,14 +166,18 @@ def test_mtls_only_the_console_certificate_commands(port, tmp_path, keys, test_b
     assert "refused a connection: TLS handshake failed: peer sent no certificates" in log, log
     assert "refused a connection: TLS handshake failed: invalid peer certificate" in log, log
     assert "'monitor' from tls/127.0.0.1:" in log and "read-only" in log
-    assert "ACL refused" in log and "message" in log and "from 'monitor' from tls/" in log
+    assert "'controller' from tls/127.0.0.1:" in log and "may put can/down" in log, log
+    assert "ACL refused" in log and "'monitor' from tls/" in log
+    assert "only by 'console' on ref, fault/**; 'controller' on can/down" in log, log
     summary = json.loads((tmp_path / "gateway.json").read_text())
-    assert summary["counts"]["down_frames"] == 1                    # the console's probe only
+    assert summary["counts"]["down_frames"] == 1                 # the controller's probe only
     assert [(f["kind"], f["value"]) for f in summary["faults"]] == [("delay", 0.3)]
     assert summary["security"]["acl_dropped"] >= 2 and summary["security"]["mode"] == "mtls"
 
 
-def test_tls_password_only_the_console_user_commands(port, tmp_path, keys, test_bus):
+def test_tls_password_each_user_puts_only_what_its_role_sends(port, tmp_path, keys, test_bus):
+    """Users and passwords from keys_dir by identity: the monitor's frame and faults go
+    nowhere; the controller's frame and the console's fault do (acknowledged by the rig)."""
     sets = gateway_sets(port, "tls-password", keys)
     gateway = start("gateway", port, tmp_path, sets, "--summary", str(tmp_path / "gateway.json"))
     emulator = start("emulator", port, tmp_path, sets, "--zenoh", "--duration", "40")
@@ -187,7 +200,7 @@ def test_tls_password_only_the_console_user_commands(port, tmp_path, keys, test_
         assert probes(test_bus, 0.3) == []
         monitor.shutdown()
         console_cfg = client(port, "tls-password", keys)
-        console = bus_of(console_cfg)
+        console = bus_of(console_cfg)  # the controller's user: the bus's role
         console.send(can.Message(arbitration_id=PROBE_ID, data=b"console", is_extended_id=False))
         assert probes(test_bus, 1.0) == [b"console"]
         session = zenoh.open(session_config([console_cfg["link"]["endpoint"]], listen=False,
@@ -202,7 +215,7 @@ def test_tls_password_only_the_console_user_commands(port, tmp_path, keys, test_
         assert stop(emulator) == 0
     log = log_path.read_text()
     assert log.count("wrong user name or password") >= 2, log
-    assert "ACL refused" in log and "not the user 'console'" in log
+    assert "ACL refused" in log and "only by 'console' on ref" in log, log
     emulator_log = (tmp_path / "emulator.log").read_text()
     assert "fault payload 0.1 applied" in emulator_log and "payload 0.2" not in emulator_log
     summary = json.loads((tmp_path / "gateway.json").read_text())
@@ -230,7 +243,9 @@ def test_relative_paths_are_taken_from_the_config_file(tmp_path, monkeypatch):
     text = (REPO / "hil.toml").read_text().replace('ca_file = ""', 'ca_file = "k/ca.pem"')
     (tmp_path / "hil.toml").write_text(text)
     monkeypatch.chdir(REPO)
-    cfg = config.load(tmp_path / "hil.toml", ["link.security.connect_cert_file=c.pem"])
+    cfg = config.load(tmp_path / "hil.toml", ["link.security.connect_cert_file=c.pem",
+                                              "link.security.keys_dir=k"])
+    assert cfg["link"]["security"]["keys_dir"] == str(REPO / "k")
     assert cfg["link"]["security"]["ca_file"] == str(tmp_path / "k" / "ca.pem")
     assert cfg["link"]["security"]["connect_cert_file"] == str(REPO / "c.pem")
     assert cfg["link"]["security"]["listen_cert_file"] == ""
