@@ -118,8 +118,9 @@ from mypyc.build import mypycify
 from setuptools import setup
 out, temp, *paths = sys.argv[1:]
 extensions = mypycify(paths, opt_level="3", target_dir=temp + "/c")
-for extension in extensions:
-    extension.extra_compile_args.append("-ffp-contract=off")
+for extension in extensions:  # their lists of flags may be one list: set it once
+    if "-ffp-contract=off" not in extension.extra_compile_args:
+        extension.extra_compile_args.append("-ffp-contract=off")
 setup(name="flexhil-compiled", py_modules=[], ext_modules=extensions,
       script_args=["build_ext", "--build-lib", out, "--build-temp", temp + "/o", "-q"])
 """

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 from protocol.endpoints import host_of, is_loopback, split_endpoints
 from protocol.errors import ConfigError
+from protocol.faults import KINDS
 
 if TYPE_CHECKING:
     import zenoh
@@ -40,10 +41,10 @@ ACL_MESSAGES = ("put", "delete", "declare_subscriber", "declare_queryable", "que
                 "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
 READ_MESSAGES = ("declare_subscriber", "query", "liveliness_query",
                  "declare_liveliness_subscriber")
-PROTECTED = ("can/down", "ref", "fault/**")
 ROLES = ("console", "controller", "rig", "monitor")
+FAULT_REQUEST = "fault/<kind>"  # fault/ of every kind of protocol.faults.KINDS (not fault/ack)
 RIGHTS = {  # role -> (keys it may put, keys it may answer queries on, its liveliness tokens)
-    "console": (("ref", "fault/**"), (), ("alive/console",)),
+    "console": (("ref", FAULT_REQUEST), (), ("alive/console",)),
     "controller": (("can/down", "telemetry/controller"), (), ("alive/*",)),
     "rig": (("fault/ack", "telemetry/truth/**", "records/**"), ("records/**",),
             ("alive/emulator", "alive/rig")),
@@ -223,7 +224,7 @@ class LinkSecurity:
                     ids.append(f"{role}-{name}")
                     rules.append({"id": ids[-1], "permission": "allow", "flows": ["ingress"],
                                   "messages": messages,
-                                  "key_exprs": [f"{scope}/{k}" for k in keys]})
+                                  "key_exprs": [f"{scope}/{k}" for k in _expanded(keys)]})
             subjects.append({"id": role, ident: [str(getattr(self, f"{role}_identity"))]})
             policies.append({"id": role, "rules": ids, "subjects": [role]})
         return {"enabled": True, "default_permission": "deny", "rules": rules,
@@ -259,6 +260,14 @@ class LinkSecurity:
                     None)
 
     def rights(self, role: str | None = None) -> str:
-        """"'console' on ref, fault/**; ..." for every role (or one)."""
+        """"'console' on ref, fault/<kind>; ..." for every role (or one)."""
         return "; ".join(f"'{getattr(self, r + '_identity')}' on " + ", ".join(RIGHTS[r][0])
                          for r in RIGHTS if role in (None, r))
+
+
+def _expanded(keys: tuple[str, ...]) -> list[str]:
+    """The key expressions of RIGHTS keys: FAULT_REQUEST as one per fault kind."""
+    out = []
+    for key in keys:
+        out += [f"fault/{kind}" for kind in KINDS] if key == FAULT_REQUEST else [key]
+    return out

@@ -20,7 +20,7 @@ import zenoh
 
 from protocol.errors import LinkError
 from protocol.frames import message
-from protocol.link import FaultCommand, LinkKeys
+from protocol.link import FaultAck, FaultCommand, LinkKeys
 from protocol.security import LinkSecurity
 from protocol.sessions import client_session, session_config, wait_alive
 from rig import config
@@ -158,6 +158,23 @@ def test_mtls_each_identity_puts_only_what_its_role_sends(port, tmp_path, keys, 
                                     is_extended_id=False))
         assert probes(test_bus, 1.0) == [b"ctrl"]
         controller.shutdown()
+        # the console may request faults, not forge their acknowledgements
+        cfg = client(port, "mtls", keys)
+        heard: list[bytes] = []
+        forged = FaultAck("forged", "delay", 0.1, None, "emulator", 0.0).encode()
+        sessions = [zenoh.open(session_config([cfg["link"]["endpoint"]], listen=False,
+                                              security=LinkSecurity.from_config(cfg, role=role)))
+                    for role in ("controller", "console")]  # a listener, the forger
+        try:
+            sessions[0].declare_subscriber(KEYS.fault_ack, lambda sample: heard.append(
+                bytes(sample.payload.to_bytes())))
+            time.sleep(0.5)
+            sessions[1].put(KEYS.fault_ack, forged)
+            time.sleep(1.0)
+        finally:
+            for session in sessions:
+                session.close()
+        assert heard == [], "a forged acknowledgement went through"
         assert hil("fault", "delay", "0.3", *sum((["--set", s] for s in gateway_sets(
             port, "mtls", keys)), [])).returncode == 0
     finally:
@@ -168,7 +185,7 @@ def test_mtls_each_identity_puts_only_what_its_role_sends(port, tmp_path, keys, 
     assert "'monitor' from tls/127.0.0.1:" in log and "read-only" in log
     assert "'controller' from tls/127.0.0.1:" in log and "may put can/down" in log, log
     assert "ACL refused" in log and "'monitor' from tls/" in log
-    assert "only by 'console' on ref, fault/**; 'controller' on can/down" in log, log
+    assert "only by 'console' on ref, fault/<kind>; 'controller' on can/down" in log, log
     summary = json.loads((tmp_path / "gateway.json").read_text())
     assert summary["counts"]["down_frames"] == 1                 # the controller's probe only
     assert [(f["kind"], f["value"]) for f in summary["faults"]] == [("delay", 0.3)]
