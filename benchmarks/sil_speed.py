@@ -260,8 +260,8 @@ def print_entry_profile(costs: dict[str, tuple[float, float]], us_per_tick: floa
 MODES = {"compiled": "0", "pure": "1"}  # mode -> protocol.compiled.PURE_ENV's value
 
 
-def measure(args: argparse.Namespace) -> tuple[dict, scenario.Scenario]:
-    """This process's configuration and scenario, and one warmed-up run's figures (JSON)."""
+def load_case(args: argparse.Namespace) -> tuple[dict, scenario.Scenario]:
+    """The configuration (hil.toml, the scenario's [config], --set) and the scenario to run."""
     scen = scenario.load(args.scenario)
     cfg = scen.config(config.load(REPO / "hil.toml"))
     for item in args.set:  # --set wins over the scenario's [config], as in hil sim
@@ -311,7 +311,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         again = sys.argv[1:] if argv is None else list(argv)
         os.execve(sys.executable, [sys.executable, __file__, *again],
                   {**os.environ, **ONE_THREAD})
-    cfg, scen = measure(args)
+    cfg, scen = load_case(args)
     ticks = round(scen.duration_s / TS_S)
     if args.child == "run":
         simulate(cfg, scen)  # warm-up: imports, caches

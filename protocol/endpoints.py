@@ -18,12 +18,22 @@ def split_endpoints(endpoints: str | list[str] | tuple[str, ...]) -> list[str]:
 
 def host_of(endpoint: str) -> tuple[str, str]:
     """``"tcp/127.0.0.1:7447#iface=lo"`` -> ("tcp", "127.0.0.1")."""
+    proto, host, _ = address_of(endpoint)
+    return proto, host
+
+
+def address_of(endpoint: str) -> tuple[str, str, int | None]:
+    """``"tcp/[::1]:7447?x#y"`` -> ("tcp", "::1", 7447); the port None when there is none."""
     proto, _, rest = endpoint.partition("/")
     address = rest.split("?")[0].split("#")[0]
     if address.startswith("["):
-        return proto, address[1:].partition("]")[0]
-    host, sep, _port = address.rpartition(":")
-    return proto, host if sep else address
+        host, _, tail = address[1:].partition("]")
+        port = tail.lstrip(":")
+    else:
+        host, sep, port = address.rpartition(":")
+        if not sep:
+            host, port = address, ""
+    return proto, host, int(port) if port.isdigit() else None
 
 
 def is_loopback(endpoint: str) -> bool:

@@ -50,6 +50,14 @@ RIGHTS = {  # role -> (keys it may put, keys it may answer queries on, its livel
             ("alive/emulator", "alive/rig")),
 }
 KEYS_HINT = "generate a test set with `hil keys`"
+CA_FILE = "ca.pem"  # the names of a `hil keys` folder (keys_dir)
+SERVER_IDENTITY = "gateway"
+DICTIONARY_FILE = "passwords.txt"
+
+
+def identity_files(identity: str) -> tuple[str, str, str]:
+    """(certificate, private key, password) file names of ``identity`` in a keys folder."""
+    return f"{identity}.pem", f"{identity}-key.pem", f"{identity}.password"
 
 
 class SecurityError(ConfigError):
@@ -106,8 +114,12 @@ class LinkSecurity:
 
     @property
     def identity(self) -> str:
-        """The identity this process connects as: its role's (``<role>_identity``)."""
-        return str(getattr(self, f"{self.role}_identity", self.role))
+        """The identity this process connects as: its role's."""
+        return self.identity_of(self.role)
+
+    def identity_of(self, role: str) -> str:
+        """The identity of ``role``: ``<role>_identity`` (a role without rights: its name)."""
+        return str(getattr(self, f"{role}_identity", role))
 
     def _from_keys_dir(self) -> LinkSecurity:
         """Empty file settings (and a tls-password client's user and password) from
@@ -115,13 +127,15 @@ class LinkSecurity:
         if not self.keys_dir:
             return self
         base, me = Path(self.keys_dir), self.identity
-        defaults = {"ca_file": "ca.pem", "listen_cert_file": "gateway.pem",
-                    "listen_key_file": "gateway-key.pem", "dictionary_file": "passwords.txt",
-                    "connect_cert_file": f"{me}.pem", "connect_key_file": f"{me}-key.pem"}
+        server_cert, server_key, _ = identity_files(SERVER_IDENTITY)
+        cert, key, password_file = identity_files(me)
+        defaults = {"ca_file": CA_FILE, "listen_cert_file": server_cert,
+                    "listen_key_file": server_key, "dictionary_file": DICTIONARY_FILE,
+                    "connect_cert_file": cert, "connect_key_file": key}
         found = {k: str(base / name) for k, name in defaults.items() if not getattr(self, k)}
         if self.mode == "tls-password" and not self.user:
             found["user"] = me
-        password = base / f"{me}.password"
+        password = base / password_file
         if self.mode == "tls-password" and not self.password and password.is_file():
             found["password"] = password.read_text().strip()
         return replace(self, **found)
@@ -225,7 +239,7 @@ class LinkSecurity:
                     rules.append({"id": ids[-1], "permission": "allow", "flows": ["ingress"],
                                   "messages": messages,
                                   "key_exprs": [f"{scope}/{k}" for k in _expanded(keys)]})
-            subjects.append({"id": role, ident: [str(getattr(self, f"{role}_identity"))]})
+            subjects.append({"id": role, ident: [self.identity_of(role)]})
             policies.append({"id": role, "rules": ids, "subjects": [role]})
         return {"enabled": True, "default_permission": "deny", "rules": rules,
                 "subjects": subjects, "policies": policies}
@@ -256,13 +270,12 @@ class LinkSecurity:
 
     def role_of(self, identity: str | None) -> str | None:
         """The role (RIGHTS) whose identity ``identity`` is, None for a read-only one."""
-        return next((role for role in RIGHTS if getattr(self, f"{role}_identity") == identity),
-                    None)
+        return next((role for role in RIGHTS if self.identity_of(role) == identity), None)
 
-    def rights(self, role: str | None = None) -> str:
-        """"'console' on ref, fault/<kind>; ..." for every role (or one)."""
-        return "; ".join(f"'{getattr(self, r + '_identity')}' on " + ", ".join(RIGHTS[r][0])
-                         for r in RIGHTS if role in (None, r))
+    def rights(self) -> str:
+        """"'console' on ref, fault/<kind>; ..." for every role with rights."""
+        return "; ".join(f"'{self.identity_of(role)}' on " + ", ".join(puts)
+                         for role, (puts, _, _) in RIGHTS.items())
 
 
 def _expanded(keys: tuple[str, ...]) -> list[str]:

@@ -20,7 +20,7 @@ import socket
 import ssl
 from typing import TYPE_CHECKING
 
-from protocol.endpoints import host_of
+from protocol.endpoints import address_of
 
 if TYPE_CHECKING:
     from protocol.security import LinkSecurity
@@ -42,10 +42,9 @@ ALERTS = {  # OpenSSL's reason for an alert the gateway sent -> what it means
 def diagnose(endpoint: str, security: LinkSecurity, timeout_s: float = 3.0) -> str | None:
     """What stops a TLS client with ``security`` at ``endpoint`` (``tls/HOST:PORT``), or None
     when the handshake and a first read pass (the cause is beyond TLS)."""
-    proto, host = host_of(endpoint)
-    if proto != "tls":
+    proto, host, port = address_of(endpoint)
+    if proto != "tls" or port is None:
         return None
-    port = int(endpoint.partition("/")[2].split("?")[0].split("#")[0].rpartition(":")[2])
     try:
         context = _context(security, verify=True)
     except (OSError, ssl.SSLError) as err:

@@ -17,17 +17,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from protocol.errors import InputError
+from protocol.security import (
+    CA_FILE,
+    DICTIONARY_FILE,
+    RIGHTS,
+    ROLES,
+    SERVER_IDENTITY,
+    identity_files,
+)
 
-CA_CERT, CA_KEY = "ca.pem", "ca-key.pem"
-SERVER_NAME = "gateway"
-DICTIONARY = "passwords.txt"
+CA_KEY = "ca-key.pem"
 IDENTITY = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
-DEFAULT_NAMES = ("console", "controller", "rig", "monitor")  # protocol.security.ROLES
+DEFAULT_NAMES = ROLES
 HOST_FILES = {  # which host gets which files: no host holds another's private key
-    "rig host": ("ca.pem", "gateway.pem", "gateway-key.pem", DICTIONARY, "rig.pem", "rig-key.pem",
-                 "rig.password"),
-    "console host": ("ca.pem", "console.pem", "console-key.pem", "console.password",
-                     "controller.pem", "controller-key.pem", "controller.password"),
+    "rig host": (CA_FILE, *identity_files(SERVER_IDENTITY)[:2], DICTIONARY_FILE,
+                 *identity_files("rig")),
+    "console host": (CA_FILE, *identity_files("console"), *identity_files("controller")),
 }
 DEFAULT_HOSTS = ("localhost", "127.0.0.1", "::1")
 
@@ -60,7 +65,7 @@ def parse_names(text: str) -> list[str]:
         if not IDENTITY.match(name):
             raise KeysError(f"--names: {name!r}: must be 1-64 letters, digits, '.', '-' or '_' "
                             "(starting with a letter or digit)")
-        if name == SERVER_NAME:
+        if name == SERVER_IDENTITY:
             raise KeysError(f"--names: {name!r} is the gateway's own certificate name")
     if len(set(names)) != len(names):
         raise KeysError(f"--names: {text!r}: a name is repeated")
@@ -99,7 +104,7 @@ def _load_or_make_ca(out: Path, days: int):  # noqa: ANN202 - (certificate, key)
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
 
-    cert_path, key_path = out / CA_CERT, out / CA_KEY
+    cert_path, key_path = out / CA_FILE, out / CA_KEY
     if cert_path.exists() and key_path.exists():
         try:
             cert = x509.load_pem_x509_certificate(cert_path.read_bytes())
@@ -211,17 +216,18 @@ def generate(out: Path, names: list[str] = list(DEFAULT_NAMES),  # noqa: B006 - 
 
 def _write_all(out: Path, names: list[str], hosts: list[str], days: int) -> KeySet:
     ca_cert, ca_key = _load_or_make_ca(out, days)
-    keys = KeySet(out, out / CA_CERT, out / f"{SERVER_NAME}.pem", out / f"{SERVER_NAME}-key.pem",
-                  out / DICTIONARY)
-    _issue(ca_cert, ca_key, SERVER_NAME, hosts, days, keys.server_cert, keys.server_key)
+    server_cert, server_key, _ = identity_files(SERVER_IDENTITY)
+    keys = KeySet(out, out / CA_FILE, out / server_cert, out / server_key, out / DICTIONARY_FILE)
+    _issue(ca_cert, ca_key, SERVER_IDENTITY, hosts, days, keys.server_cert, keys.server_key)
     passwords = _read_dictionary(keys.dictionary)
     for name in names:
-        cert, key = out / f"{name}.pem", out / f"{name}-key.pem"
+        cert_file, key_file, password_file = identity_files(name)
+        cert, key = out / cert_file, out / key_file
         _issue(ca_cert, ca_key, name, None, days, cert, key)
         keys.clients[name] = (cert, key)
         passwords[name] = secrets.token_urlsafe(18)
         keys.passwords[name] = passwords[name]
-        _write(out / f"{name}.password", (passwords[name] + "\n").encode(), private=True)
+        _write(out / password_file, (passwords[name] + "\n").encode(), private=True)
     _write(keys.dictionary, "".join(f"{u}:{p}\n" for u, p in passwords.items()).encode(),
            private=True)
     return keys
@@ -240,9 +246,9 @@ def toml_snippet(keys: KeySet, console: str) -> str:
     for host, files in HOST_FILES.items():
         present = [name for name in files if (keys.out / name).is_file()]
         lines.append(f"# {host}: {' '.join(present)}")
-    others = [n for n in keys.clients if n not in ("console", "controller", "rig")]
-    for name in others:
-        lines.append(f"# {name} (read only): {name}.pem {name}-key.pem {name}.password; "
-                     f"connect with --set link.security.connect_cert_file=<dir>/{name}.pem "
-                     f"--set link.security.connect_key_file=<dir>/{name}-key.pem")
+    for name in (n for n in keys.clients if n not in RIGHTS):
+        cert, key, password = identity_files(name)
+        lines.append(f"# {name} (read only): {cert} {key} {password}; connect with --set "
+                     f"link.security.connect_cert_file=<dir>/{cert} --set "
+                     f"link.security.connect_key_file=<dir>/{key}")
     return "\n".join(lines)
