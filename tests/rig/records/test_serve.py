@@ -1,0 +1,74 @@
+"""The rig's records over Zenoh (rig.records.serve): real sessions, a folder of records, queries
+by rig-time window; and the window itself, property-based."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import zenoh
+from hypothesis import given
+from hypothesis import strategies as st
+
+from protocol.errors import LinkError
+from protocol.link import LinkKeys
+from protocol.sessions import session_config
+from rig.records.serve import RecordServer, fetch, rows, window
+
+KEYS = LinkKeys("bench1")
+
+
+def truth_csv(ticks: range) -> str:
+    return "tick,t_s,theta_t_rad\n" + "".join(f"{k},{k * 0.002:.3f},{k * 1e-3}\n" for k in ticks)
+
+
+@given(st.lists(st.integers(0, 10_000), unique=True), st.integers(-5, 10_005) | st.none(),
+       st.integers(-5, 10_005) | st.none())
+def test_the_window_keeps_exactly_the_rows_in_it(ticks, low, high):
+    text = "tick,x\n" + "".join(f"{k},{k}\n" for k in ticks)
+    kept = [int(line.split(",")[0]) for line in window(text, low, high).splitlines()[1:]]
+    assert kept == [k for k in ticks if (low is None or k >= low) and (high is None or k <= high)]
+
+
+def test_a_row_being_written_is_left_out():
+    assert window("tick,x\n1,a\n2,b\n3", None, None) == "tick,x\n1,a\n2,b\n"
+    assert window('{"a": 1}', 0, 1) == '{"a": 1}', "not a tick CSV: whole"
+
+
+@pytest.fixture
+def sessions(port: int):
+    endpoint = f"tcp/127.0.0.1:{port - 20000}"
+    rig = zenoh.open(session_config([endpoint], listen=True))
+    console = zenoh.open(session_config([endpoint], listen=False))
+    yield rig, console
+    console.close()
+    rig.close()
+
+
+def test_a_console_fetches_a_rig_time_window(sessions, tmp_path: Path):
+    rig, console = sessions
+    (tmp_path / "truth.csv").write_text(truth_csv(range(0, 5000)))
+    (tmp_path / "gateway.json").write_text(json.dumps({"counts": {"forwarded": 7}}))
+    (tmp_path.parent / "secret.txt").write_text("not a record")
+    server = RecordServer(rig, KEYS, tmp_path).start()
+    try:
+        got = rows(fetch(console, KEYS, "truth.csv", 1200, 1299))
+        assert [int(r["tick"]) for r in got] == list(range(1200, 1300))
+        assert got[0]["t_s"] == "2.400"
+        assert len(rows(fetch(console, KEYS, "truth.csv", from_tick=4990))) == 10
+        summary = json.loads(fetch(console, KEYS, "gateway.json"))
+        assert summary["counts"]["forwarded"] == 7
+        for name, said in (("nothing.csv", "no file 'nothing.csv'"),
+                           ("../secret.txt", "no file '../secret.txt'")):
+            with pytest.raises(LinkError, match=said):
+                fetch(console, KEYS, name)
+        replies = list(console.get("hil/bench1/records/truth.csv?from_tick=x", timeout=5))
+        assert len(replies) == 1 and replies[0].err is not None
+        said = bytes(replies[0].err.payload.to_bytes()).decode()
+        assert "from_tick = 'x': must be an integer tick" in said, said
+        assert server.queries == 6
+    finally:
+        server.close()
+    with pytest.raises(LinkError, match="no rig answered"):
+        fetch(console, KEYS, "truth.csv", timeout_s=0.5)
