@@ -26,6 +26,7 @@ from emulator.node import EmulatorNode
 from protocol.errors import HilError
 from protocol.faults import EMULATOR, owner
 from protocol.link import FaultAck, FaultCommand, LinkKeys
+from protocol.live import LiveSummary
 from protocol.security import LinkSecurity
 from protocol.sessions import direct_callback, open_session
 
@@ -73,7 +74,8 @@ class FaultListener:
         publisher = session.declare_publisher(self.keys.fault_ack)
         entities = [publisher, session.declare_subscriber(self.keys.fault(),
                                                direct_callback(self._on_command)),
-                    session.liveliness().declare_token(self.keys.alive("emulator"))]
+                    session.liveliness().declare_token(self.keys.alive("emulator")),
+                    LiveSummary(session, self.keys, "emulator", self.node.snapshot)]
         try:
             while not self._closed:
                 ack = self._acks.get()

@@ -17,8 +17,9 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+import numpy as np
 
-from emulator.clock import RigClock
+from emulator.clock import RigClock, lateness_stats
 from emulator.drive import Drive, SetPointQueue
 from emulator.faults import Fault, apply_plant_fault
 from emulator.plant import FlexibleLinkPlant, PlantParams
@@ -26,12 +27,15 @@ from emulator.sensors import Encoder, GaugeAmplifier
 from emulator.truth import TruthRow
 from protocol.bus import OwnEchoFilter
 from protocol.frames import NODE_STATES, FrameChecker, FrameEncoder, message
+from protocol.live import mark_of, since
 from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, ticks
 
 OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
 RUNNING = NODE_STATES["RUNNING"]
 STATUS_EVERY, HEARTBEAT_EVERY = ticks(DRIVE_STATUS_PERIOD_S), ticks(HEARTBEAT_PERIOD_S)
 SECOND = ticks(1.0)
+COUNTERS = ("sent", "received", "dropped", "too_early", "lost_frames")
+"""The snapshot's entries that count (a later snapshot less an earlier is what came between)."""
 
 
 class EmulatorNode:
@@ -117,22 +121,28 @@ class EmulatorNode:
         implausible set points (the drive's safety envelope)."""
         return self.checker.dropped + self._commands.too_early + self.drive.envelope.implausible
 
-    def snapshot(self) -> dict[str, Any]:
-        """Counters and timing so far, for live summaries and reports."""
-        return {
+    def snapshot(self, base: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Counters and timing so far, for live summaries and reports; with ``base`` (an earlier
+        snapshot) those since it (protocol.live)."""
+        kept = self.clock.lateness  # appended to by the tick thread: copy its part, no view
+        count = len(kept)
+        lateness = np.frombuffer(kept[mark_of(base, "lateness"):count], dtype=float)
+        return since({
             "t_s": (self.clock.tick + 1) * TS_S,
+            "tick": self.clock.tick,
+            "marks": {"lateness": count},
             "sent": dict(self.sent),
             "received": {**self.checker.counts,
                          "implausible": self.drive.envelope.implausible},
             "dropped": self.rx_dropped,
             "too_early": self._commands.too_early,
             "lost_frames": self.checker.lost_frames,
-            "lateness": self.clock.stats().as_dict(),
+            "lateness": lateness_stats(lateness, self.clock.late_threshold_s).as_dict(),
             "drive_state": self.drive.state,
             "fault_code": self.drive.fault_code,
             "theta_m_rad": self.plant.theta_m,
             "gauge_true_nm": self.plant.gauge_torque,
-        }
+        }, base, COUNTERS)
 
     # -- per tick -------------------------------------------------------------------------------
 

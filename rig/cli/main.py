@@ -25,13 +25,14 @@ from rig.cli import (
     keys,
     replay,
     run,
+    service,
     sim,
     sweep,
 )
 from rig.process import die_with_parent
 
-SUBCOMMANDS = (init, run, sim, sweep, replay, emulator, gateway, controller, console, fault,
-               identify, design, bench, keys)
+SUBCOMMANDS = (init, run, sim, sweep, replay, service, emulator, gateway, controller, console,
+               fault, identify, design, bench, keys)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,6 +20,7 @@ import can
 
 from protocol.faults import GATEWAY, KINDS, owner
 from protocol.link import FaultAck, FaultCommand, LinkKeys
+from protocol.timing import TS_S
 from rig.link.delayline import DelayLine
 
 
@@ -135,13 +136,16 @@ class FaultRequests:
             self._pending.put(cmd)
         self.wake()
 
-    def apply_pending(self, now: float, publish: Callable[[bytes], Any]) -> None:
-        """Apply the queued requests at ``now`` [s] and ``publish`` each ack."""
+    def apply_pending(self, now: float, publish: Callable[[bytes], Any],
+                      tick: int | None = None) -> None:
+        """Apply the queued requests at ``now`` [s], rig tick ``tick`` (None: not known yet),
+        and ``publish`` each ack (its ``rig_t_s`` is that tick's rig time)."""
         while not self._pending.empty():
             cmd = self._pending.get()
             with self.lock:
                 error = self.faults.apply(cmd, now)
             ack = FaultAck(cmd.request_id, cmd.kind, cmd.value, cmd.frame_id, GATEWAY,
-                           time.time(), error=error)
+                           time.time(), rig_t_s=None if tick is None else round(tick * TS_S, 6),
+                           error=error)
             self.answered.append(asdict(ack))
             publish(ack.encode())

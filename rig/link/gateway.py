@@ -27,6 +27,7 @@ import can
 
 from protocol.frames import NODE_STATES, FrameEncoder
 from protocol.link import LinkKeys, encode_batch
+from protocol.live import LiveSummary, mark_of, since
 from protocol.sessions import direct_callback
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
 from rig.link.delayline import DelayLine, link_lines
@@ -41,6 +42,8 @@ from rig.records.buslog import BusLog
 
 RUNNING, STOPPING = NODE_STATES["RUNNING"], NODE_STATES["STOPPING"]
 LIVE_PERIOD_S = 1.0
+COUNTERS = ("counts", "dropped", "down_sequence")
+"""The snapshot's entries that count (a later snapshot less an earlier is what came between)."""
 UP_GATHER_S = 0.0003  # frames due closer than this go up the link as one sample [s]
 UP_MAX_HOLD_S = 0.002  # ... but none waits for its group longer than this [s]
 
@@ -131,6 +134,7 @@ class Gateway:
             self.session.declare_subscriber(self.keys.fault(),
                                             direct_callback(self.requests.on_sample)),
             self.session.liveliness().declare_token(self.keys.alive("gateway")),
+            LiveSummary(self.session, self.keys, "gateway", self.snapshot),
         ]
 
     def stop(self) -> None:
@@ -173,7 +177,7 @@ class Gateway:
                 break
             if self._bus_fd is not None:
                 self._drain_bus()
-            self.requests.apply_pending(now, self._ack.put)
+            self.requests.apply_pending(now, self._ack.put, self.rig_clock.tick_at(now))
             self._release(now)
             if now >= next_heartbeat:
                 self._heartbeat(RUNNING, now)
@@ -285,29 +289,35 @@ class Gateway:
 
     # -- figures ----------------------------------------------------------------------------------
 
-    def snapshot(self) -> dict[str, Any]:
-        """Counters, delays and timing so far (also the ``--summary`` JSON)."""
+    def snapshot(self, base: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Counters, delays and timing so far (also the ``--summary`` JSON); with ``base`` (an
+        earlier snapshot) those since it (protocol.live)."""
         with self._lock:
             in_flight = {"forward": len(self.forward), "return": len(self.back)}
             dropped = {"forward": self.forward.dropped, "return": self.back.dropped}
             delays = {"forward_delay_s": self.forward.delay, "return_delay_s": self.back.delay,
                       "jitter_s": self.forward.jitter, "loss": self.forward.loss}
-        errors = self.release_error_s
         down = self.downlink
-        return {
+        stores = {"forward": self.release_error_s["forward"],
+                  "return": self.release_error_s["return"], "down_latency": down.latency_s,
+                  "answer_lag": down.answer_lag_s, "round_trip": down.round_trip_s,
+                  "up_put": self.up_put_s}
+        new = {name: store.since(mark_of(base, name)) for name, store in stores.items()}
+        answered = list(self.requests.answered)
+        return since({
             "t_s": self.uptime_s,
+            "tick": self.rig_clock.newest,
+            "marks": {**{name: store.total for name, store in stores.items()},
+                      "faults": len(answered)},
             "counts": dict(self.counts),
             "dropped": dropped,
             "in_flight": in_flight,
             "link": delays,
             "down_sequence": down.sequence.stats.as_dict(),
-            "release_error": {"forward": timing_stats_us(errors["forward"]),
-                              "return": timing_stats_us(errors["return"]),
-                              "all": timing_stats_us(list(errors["forward"].values)
-                                                     + list(errors["return"].values))},
-            "down_latency": timing_stats_us(down.latency_s),
-            "answer_lag": timing_stats_us(down.answer_lag_s),
-            "round_trip": timing_stats_us(down.round_trip_s),
-            "up_put": timing_stats_us(self.up_put_s),
-            "faults": list(self.requests.answered),
-        }
+            "release_error": {"forward": timing_stats_us(new["forward"]),
+                              "return": timing_stats_us(new["return"]),
+                              "all": timing_stats_us(new["forward"] + new["return"])},
+            **{name: timing_stats_us(new[name])
+               for name in ("down_latency", "answer_lag", "round_trip", "up_put")},
+            "faults": answered[mark_of(base, "faults"):],
+        }, base, COUNTERS)

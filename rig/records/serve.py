@@ -4,8 +4,11 @@ host can evaluate a run on rig time (the SYNC tick) without clocks synchronised 
 
 A query ``hil/<rig>/records/<file>?from_tick=A;to_tick=B`` (both optional, ticks inclusive)
 gets one reply: a tick CSV (first column ``tick``, rig.records.tickcsv) as its header and the
-rows of the window; any other file (JSON summaries) whole. A file that is not there, or a name
-that leaves the folder, gets an error reply naming it. :func:`fetch` is the client side.
+rows of the window; a candump bus log (``.log``) the frames stamped within the window's wall
+times, which the ground truth (``truth.csv``, the same host's clock) gives; any other file
+whole. A file that is not there, or a name that leaves the folder, gets an error reply naming
+it. :func:`fetch` is the client side. The processes' live summaries (protocol.live) are one
+level deeper, ``records/live/<name>.json``, and answered by the processes themselves.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from protocol.link import LinkKeys
 
 RECORDS = "records"
 TICK_COLUMN = "tick"
+TRUTH = "truth.csv"
 
 
 def records_key(keys: LinkKeys, name: str = "**") -> str:
@@ -45,6 +49,19 @@ def window(text: str, from_tick: int | None, to_tick: int | None) -> str:
     return "".join(out)
 
 
+def wall_window(text: str, low: float, high: float) -> str:
+    """The lines of a candump log (``(timestamp) channel id#data``) stamped within [low, high]."""
+    out = []
+    for line in text.splitlines(keepends=True):
+        stamp = line[1:line.find(")")] if line.startswith("(") else ""
+        try:
+            if low <= float(stamp) <= high:
+                out.append(line)
+        except ValueError:
+            continue
+    return "".join(out)
+
+
 class RecordServer:
     """Serves the files of ``folder`` under ``hil/<rig>/records/**`` on ``session``."""
 
@@ -54,7 +71,7 @@ class RecordServer:
         self._queryable: Any = None
 
     def start(self) -> RecordServer:
-        self._queryable = self.session.declare_queryable(records_key(self.keys),
+        self._queryable = self.session.declare_queryable(records_key(self.keys, "*"),
                                                          self._on_query)
         return self
 
@@ -69,7 +86,31 @@ class RecordServer:
         if self.folder not in path.parents or not path.is_file():
             raise LinkError(f"records: no file {name!r} in the rig's records")
         text = path.read_text()
+        if path.suffix == ".log" and (self.folder / TRUTH).is_file():
+            return wall_window(text, *self._walls(from_tick, to_tick)).encode()
         return window(text, from_tick, to_tick).encode()
+
+    def _walls(self, from_tick: int | None, to_tick: int | None) -> tuple[float, float]:
+        """The wall times [s] of the window's first and last tick in the ground truth."""
+        low, high = -float("inf"), float("inf")
+        with (self.folder / TRUTH).open() as fh:
+            rows = csv.reader(fh)
+            header = next(rows, [])
+            wall = header.index("wall_s") if "wall_s" in header else None
+            if wall is None:
+                return low, high
+            first = last = None
+            for row in rows:
+                if len(row) != len(header):
+                    continue
+                tick = int(row[0])
+                if from_tick is None or tick >= from_tick:
+                    if to_tick is not None and tick > to_tick:
+                        break
+                    first = float(row[wall]) if first is None else first
+                    last = float(row[wall])
+        return (low if from_tick is None or first is None else first,
+                high if to_tick is None or last is None else last)
 
     def _on_query(self, query: Any) -> None:
         self.queries += 1

@@ -13,7 +13,7 @@ import numpy as np
 from emulator.drive import ENABLED, FAULT
 from protocol.frames import bits_on_wire
 from protocol.timing import TS_S
-from rig.records import buslog, jsondoc
+from rig.records import buslog, jsondoc, tickcsv
 from rig.records.buslog import BUS_LOG
 from rig.runs import merge
 from rig.runs import metrics as M
@@ -54,15 +54,19 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     nothing = {**base, "passed": False, "cut_short": True, "moves": [], "events": [],
                "estimates": {}, "timing": {}, "bus": {}, "expectations": []}
     nothing.setdefault("reason", "nothing was recorded")
-    if t0 is None or not (folder / "truth.csv").exists():
+    truth = tickcsv.read(folder / "truth.csv") if (folder / "truth.csv").exists() else {}
+    if t0 is None or len(truth.get("tick", [])) == 0:
         return nothing, None
+    start = state.t0_tick if state.t0_tick is not None else merge.t0_tick(truth, t0)
     acks = [e for e in console.get("log", []) if e.get("kind") == "fault"]
-    delays = [(a["effective_wall_s"] - t0, a["fault"], a["value"]) for a in acks
+    delays = [(_effective_s(a, start, t0), a["fault"], a["value"]) for a in acks
               if a.get("fault") in ("delay", "return-delay") and a.get("effective_wall_s")]
     files = [trace for trace, _ in state.controller_files]
-    trace = merge.merge(folder, cfg, files, t0, scenario.duration_s, delays)
+    trace = merge.merge(truth, cfg, files, start, scenario.duration_s, delays)
     if len(trace["t_s"]) == 0:
         return nothing, None
+    walls = (merge.wall_at(truth, start),
+             merge.wall_at(truth, start + scenario.duration_s / TS_S))
     if np.isnan(trace["reference_rad"]).all():  # no controller record (an external one):
         trace["reference_rad"] = np.array([scenario.reference(t) for t in trace["t_s"]])
     index = {int(k): i for i, k in enumerate(trace["tick"])}
@@ -76,8 +80,7 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     controllers = [jsondoc.read(sm) for _, sm in state.controller_files]
     body = {**base, **M.compute(trace, locks, events, scenario, cfg, restarts)}
     body["timing"] = _timing(emulator, gateway, trace)
-    body["bus"] = _bus(folder, state, emulator, controllers, scenario.duration_s,
-                       cfg["bus"]["bitrate"])
+    body["bus"] = _bus(folder, state, emulator, controllers, walls, cfg["bus"]["bitrate"])
     body["link"] = gateway.get("release_error", {})
     body["faults"] = acks
     body["safety"] = {**_envelope_counts(emulator, controllers),
@@ -154,10 +157,20 @@ def _safety_figures(safety: dict[str, int]) -> dict[str, int | None]:
             for name in ("saturated", "implausible", "drive_faults")}
 
 
+def _effective_s(ack: dict[str, Any], t0_tick: float, t0_wall: float) -> float:
+    """Scenario time [s] an acknowledged fault took effect at: from the rig time it carries,
+    else (an older rig) from its wall time."""
+    if ack.get("rig_t_s") is not None:
+        return float(ack["rig_t_s"]) - t0_tick * TS_S
+    return float(ack["effective_wall_s"]) - t0_wall
+
+
 def _bus(folder: Path, state: RunState, emulator: dict[str, Any],
-         controllers: list[dict[str, Any]], duration_s: float, bitrate: int) -> dict[str, Any]:
-    t0 = state.t0_wall or 0.0
-    frames = buslog.count_frames(state.bus_log or folder / BUS_LOG, t0, t0 + duration_s)
+         controllers: list[dict[str, Any]], walls: tuple[float, float], bitrate: int
+         ) -> dict[str, Any]:
+    """Bus figures over the scenario, ``walls`` its start and end on the rig host's clock."""
+    duration_s = walls[1] - walls[0]
+    frames = buslog.count_frames(state.bus_log or folder / BUS_LOG, *walls)
     bad = emulator.get("dropped", 0) + sum(
         sum(v for k, v in c.get("received", {}).items() if k not in ("ok", "lost"))
         for c in controllers)

@@ -47,7 +47,7 @@ def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
     ``--set`` and the scenario's [config]), ``scenario.toml`` (the file as played) and
     ``version.json`` (flexhil's version and git commit, the command line, Python, packages, and
     whether the per-tick modules ran compiled)."""
-    (folder / "config.toml").write_text(tomli_w.dumps(_without_secrets(cfg)))
+    (folder / "config.toml").write_text(tomli_w.dumps(without_secrets(cfg)))
     if scenario.path is not None and scenario.path.is_file():
         shutil.copyfile(scenario.path, folder / "scenario.toml")
     jsondoc.write(folder / "version.json", {
@@ -59,7 +59,7 @@ def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
         "packages": {name: _version(name) for name in PACKAGES}})
 
 
-def _without_secrets(cfg: dict[str, Any]) -> dict[str, Any]:
+def without_secrets(cfg: dict[str, Any]) -> dict[str, Any]:
     """The configuration as written into a run folder (a CI artifact): a link password is
     replaced by HIDDEN (give the real one with --set to rerun from it)."""
     security = cfg.get("link", {}).get("security", {})

@@ -2,8 +2,9 @@
 
 Sources: the emulator's ground truth (one row per rig tick, with its wall time), the controller's
 per-step CSV (keyed by the tick of the sensors it used; several files after a controller
-restart), the console log (t = 0 of the scenario, fault acks). Scenario time is wall time minus
-the console's t = 0. The true round trip is forward + return delay + one tick of transport.
+restart), the console log (fault acks, with the rig time they took effect at). Scenario time is
+rig time, the SYNC tick, from the rig's tick at the console's t = 0 (:func:`t0_tick`): no clock
+is compared across hosts. The true round trip is forward + return delay + one tick of transport.
 """
 
 from __future__ import annotations
@@ -29,13 +30,14 @@ CONTROLLER_COLUMNS["controller_step_us"] = "step_us"
 """Trace column -> column of a controller's steps (controller.node.StepRow)."""
 
 
-def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wall: float,
-          duration_s: float, delay_changes: list[tuple[float, str, float]]
+def merge(truth: dict[str, np.ndarray], cfg: dict[str, Any], controller_files: list[Path],
+          t0_tick: float, duration_s: float, delay_changes: list[tuple[float, str, float]]
           ) -> dict[str, np.ndarray]:
-    """Per-tick trace over [0, duration] of scenario time; delay_changes: (t [s], "delay" or
-    "return-delay", the new delay [s]) as the gateway applied them."""
-    truth = tickcsv.read(folder / "truth.csv")
-    t = truth["wall_s"] - t0_wall
+    """Per-tick trace over [0, duration] of scenario time on rig time: t = (tick - t0_tick)·Ts,
+    ``t0_tick`` the rig tick at the console's t = 0; ``truth`` the emulator's ground truth
+    (tickcsv.read); delay_changes: (t [s], "delay" or "return-delay", the new delay [s]) as the
+    gateway applied them."""
+    t = (truth["tick"] - t0_tick) * TS_S
     keep = (t >= 0) & (t <= duration_s)
     ticks = truth["tick"][keep].astype(int)
     out = {"t_s": t[keep], "tick": ticks.astype(float),
@@ -63,6 +65,17 @@ def merge(folder: Path, cfg: dict[str, Any], controller_files: list[Path], t0_wa
     out["mu_truth"] = np.full(len(ticks), p.mu_s)
     out["tau_truth"] = _round_trip(out["t_s"], cfg, delay_changes)
     return out
+
+
+def t0_tick(truth: dict[str, np.ndarray], t0_wall: float) -> float:
+    """The rig tick at wall time ``t0_wall`` [s] of the rig's host (its ground truth's wall
+    times): a one-host run's t = 0."""
+    return float(np.interp(t0_wall, truth["wall_s"], truth["tick"]))
+
+
+def wall_at(truth: dict[str, np.ndarray], tick: float) -> float:
+    """The rig host's wall time [s] at rig tick ``tick`` (its ground truth's wall times)."""
+    return float(np.interp(tick, truth["tick"], truth["wall_s"]))
 
 
 def _set_point_lateness(ticks: np.ndarray, stamps: np.ndarray | None, keep: np.ndarray

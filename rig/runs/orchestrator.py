@@ -73,12 +73,14 @@ class RunState:
     restarts: list[dict[str, Any]] = field(default_factory=list)
     bus_log: Path | None = None  # the gateway's record of the rig bus
     t0_wall: float | None = None
+    t0_tick: float | None = None  # the rig tick at t0_wall, when the rig is another host's
     cut_short: bool = False
     reason: str | None = None
 
     def as_json(self) -> dict[str, Any]:
         """The ``run.json`` of the run folder."""
-        return {"t0_wall_s": self.t0_wall, "cut_short": self.cut_short, "reason": self.reason,
+        return {"t0_wall_s": self.t0_wall, "t0_tick": self.t0_tick,
+                "cut_short": self.cut_short, "reason": self.reason,
                 "bus_log": None if self.bus_log is None else str(self.bus_log),
                 "restarts": self.restarts,
                 "exit_codes": {f"{c.name}-{i}": c.popen.returncode
@@ -88,7 +90,10 @@ class RunState:
 class Orchestrator:
     """Runs one scenario; ``run()`` returns the RunState once every process has stopped."""
 
-    def __init__(self, cfg: dict[str, Any], scenario: Scenario, folder: Path, config_path: str,
+    role = "console"  # the link identity of its own session (rig.runs.service: the rig's)
+
+    def __init__(self, cfg: dict[str, Any], scenario: Scenario | None, folder: Path,
+                 config_path: str,
                  overrides: list[str], progress: Callable[[float], None] | None = None,
                  tell: Callable[[str], None] | None = None, bus_log: Path | None = None
                  ) -> None:
@@ -96,8 +101,9 @@ class Orchestrator:
         that failed (stderr by default); ``bus_log`` where the gateway records the rig bus
         (default ``folder/bus.log``)."""
         self.cfg, self.scenario, self.folder = cfg, scenario, folder
+        self.who = "hil run"
         self.base_args = ["--config", config_path]
-        for item in [*scenario.override_items(), *overrides]:
+        for item in [*(scenario.override_items() if scenario else []), *overrides]:
             self.base_args += ["--set", item]
         self.progress = progress
         self.tell = tell or (lambda line: print(line, file=sys.stderr, flush=True))
@@ -230,7 +236,7 @@ class Orchestrator:
             f" {time.time() - self.state.t0_wall:.1f} s into the scenario"
         self._cut(f"the {child.name} {what}{at}")
         tail = child.tail()
-        self.tell(f"hil run: {self.state.reason}; "
+        self.tell(f"{self.who}: {self.state.reason}; "
                   + (f"the last lines of {child.log}:" if tail else f"{child.log} is empty"))
         for line in tail:
             self.tell(f"  {line}")
@@ -245,7 +251,7 @@ class Orchestrator:
         end = time.monotonic() + START_TIMEOUT_S
         while not (self._stop.is_set() or self._failed()):
             try:
-                return client_session(self.cfg, "hil run", 1.0)
+                return client_session(self.cfg, self.who, 1.0, self.role)
             except LinkError as err:
                 if time.monotonic() > end:
                     self.stop(f"the gateway is not reachable ({err})")
@@ -270,6 +276,7 @@ class Orchestrator:
             return
         t0 = time.time()
         self.state.t0_wall = t0
+        self._started(session, t0)
         restarts = sorted((e for e in self.scenario.events if e.kind == "controller_restart"),
                           key=lambda e: e.at_s)
         while console.popen.poll() is None and not self._stop.wait(POLL_S):
@@ -281,6 +288,9 @@ class Orchestrator:
             if self.progress:
                 self.progress(min(1.0, t / self.scenario.duration_s))
         self._failed(ended_ok=("console",))
+
+    def _started(self, session: Any, t0: float) -> None:
+        """The scenario started at ``t0`` (wall time [s]): nothing more to note on one host."""
 
     def _restart_controller(self, down_s: float, at_s: float, session: Any) -> None:
         """Kill the controller, wait ``down_s`` (and for its token to go), start a new one and

@@ -16,6 +16,7 @@ from rig.records import trace as tracefile
 from rig.runs import folder as run_folder
 from rig.runs.evaluate import evaluate_hil, evaluate_sil
 from rig.runs.orchestrator import Orchestrator, bus_log_path
+from rig.runs.remote import RemoteRun
 from rig.scenario import Scenario
 
 
@@ -60,15 +61,17 @@ def run_hil(scenario: Scenario, base_cfg: dict[str, Any], config_path: str,
             overrides: list[str], root: Path = run_folder.RUNS,
             progress: Callable[[float], None] | None = None,
             on_orchestrator: Callable[[Orchestrator], None] | None = None,
-            bus_log: str | None = None) -> tuple[dict[str, Any], Path]:
+            bus_log: str | None = None, remote: bool = False) -> tuple[dict[str, Any], Path]:
     """Run ``scenario`` over the bus and link in real time; write and return its run folder
     (what was recorded, also when the run was cut short). ``bus_log``: the bus log's name (its
-    suffix is its format; a bare name goes in the run folder; default bus.log)."""
+    suffix is its format; a bare name goes in the run folder; default bus.log); ``remote``: the
+    rig is a ``hil rig`` at ``link.endpoint`` (rig.runs.remote), not started here."""
     cfg = scenario.config(base_cfg)
     folder = run_folder.new_folder(scenario.name, "hil", root)
     run_folder.describe(folder, cfg, scenario)
-    orchestrator = Orchestrator(cfg, scenario, folder, config_path, overrides, progress,
-                                bus_log=bus_log_path(folder, bus_log))
+    kind = RemoteRun if remote else Orchestrator
+    orchestrator = kind(cfg, scenario, folder, config_path, overrides, progress,
+                        bus_log=bus_log_path(folder, bus_log))
     if on_orchestrator:
         on_orchestrator(orchestrator)
     state = orchestrator.run()

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
 from protocol.sessions import session_config
-from rig.records.serve import RecordServer, fetch, rows, window
+from rig.records.serve import RecordServer, fetch, rows, wall_window, window
 
 KEYS = LinkKeys("bench1")
 
@@ -59,16 +59,46 @@ def test_a_console_fetches_a_rig_time_window(sessions, tmp_path: Path):
         assert len(rows(fetch(console, KEYS, "truth.csv", from_tick=4990))) == 10
         summary = json.loads(fetch(console, KEYS, "gateway.json"))
         assert summary["counts"]["forwarded"] == 7
-        for name, said in (("nothing.csv", "no file 'nothing.csv'"),
-                           ("../secret.txt", "no file '../secret.txt'")):
-            with pytest.raises(LinkError, match=said):
-                fetch(console, KEYS, name)
+        with pytest.raises(LinkError, match="no file 'nothing.csv'"):
+            fetch(console, KEYS, "nothing.csv")
+        with pytest.raises(LinkError, match="no rig answered"):  # one level only: not served
+            fetch(console, KEYS, "../secret.txt", timeout_s=0.5)
+        with pytest.raises(LinkError, match="no file '../secret.txt'"):
+            server.answer("../secret.txt", None, None)
         replies = list(console.get("hil/bench1/records/truth.csv?from_tick=x", timeout=5))
         assert len(replies) == 1 and replies[0].err is not None
         said = bytes(replies[0].err.payload.to_bytes()).decode()
         assert "from_tick = 'x': must be an integer tick" in said, said
-        assert server.queries == 6
+        assert server.queries == 5
     finally:
         server.close()
     with pytest.raises(LinkError, match="no rig answered"):
         fetch(console, KEYS, "truth.csv", timeout_s=0.5)
+
+
+def truth_with_walls(ticks: range, wall0: float) -> str:
+    return "tick,t_s,wall_s\n" + "".join(f"{k},{k * 0.002:.3f},{wall0 + k * 0.002:.6f}\n"
+                                         for k in ticks)
+
+
+@given(st.lists(st.floats(0, 100), unique=True), st.floats(-1, 101), st.floats(-1, 101))
+def test_the_wall_window_keeps_exactly_the_frames_in_it(stamps, low, high):
+    text = "".join(f"({t:.6f}) can0 010#00\n" for t in stamps) + "not a frame\n"
+    kept = [float(line[1:line.index(")")]) for line in wall_window(text, low, high).splitlines()]
+    assert kept == [float(f"{t:.6f}") for t in stamps if low <= float(f"{t:.6f}") <= high]
+
+
+def test_a_bus_log_is_windowed_by_the_ticks_wall_times(sessions, tmp_path: Path):
+    rig, console = sessions
+    wall0 = 1.7e9
+    (tmp_path / "truth.csv").write_text(truth_with_walls(range(0, 1000), wall0))
+    (tmp_path / "bus.log").write_text("".join(f"({wall0 + k * 0.002 + 1e-4:.6f}) can0 010#00\n"
+                                              for k in range(0, 1000)))
+    server = RecordServer(rig, KEYS, tmp_path).start()
+    try:
+        got = fetch(console, KEYS, "bus.log", 100, 199).decode().splitlines()
+        # a frame stamped just after its tick's wall time: that of tick 199 is past the window
+        assert len(got) == 99 and got[0].startswith(f"({wall0 + 0.2001:.6f})")
+        assert len(fetch(console, KEYS, "bus.log").decode().splitlines()) == 1000
+    finally:
+        server.close()

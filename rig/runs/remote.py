@@ -1,0 +1,148 @@
+"""``hil run SCENARIO --rig ENDPOINT``: a scenario played from the console host against a rig that
+``hil rig`` serves elsewhere (DESIGN §2, §5).
+
+Only the console-site processes start here: the controller (unless ``controller.kind =
+"external"``) and the scripted console. The run waits for the rig (``alive/rig``) and checks that
+it runs the scenario's configuration; at the scenario's start it takes the emulator's and the
+gateway's live summaries (protocol.live), which give the rig tick at the console's t = 0; at the
+end it fetches the rig's records of the run: the ground truth and the bus log over the run's
+ticks, and the summaries since the start. The run folder then holds what a one-host run's holds
+and is evaluated the same way, on rig time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from typing import Any
+
+from protocol.errors import LinkError
+from protocol.live import fetch_live, tick_at_wall
+from protocol.timing import TS_S
+from rig.records import jsondoc
+from rig.records.serve import fetch
+from rig.records.tickcsv import FLUSH_EVERY
+from rig.runs.orchestrator import START_TIMEOUT_S, Orchestrator, RunState
+from rig.runs.service import CONFIG_RECORD
+
+RIG_SITE = {section: None for section in ("plant", "motor", "drive", "encoder", "gauge")}
+RIG_SITE["link"] = ("forward_delay_s", "return_delay_s", "jitter_s", "loss", "seed",
+                    "release_from", "stamp_max_age_s", "playout_lead_s")
+"""The configuration the rig site runs with (None: the whole section): a remote run's must match."""
+LIVE_PROCESSES = ("emulator", "gateway")
+MARGIN_TICKS = 50  # fetched around the run's ticks, as a one-host run's records have them
+
+
+def rig_site_differences(run_cfg: dict[str, Any], rig_cfg: dict[str, Any]) -> list[str]:
+    """``KEY: rig value, run value`` for each rig-site key where the two configurations differ."""
+    out = []
+    for section, keys in RIG_SITE.items():
+        ours, theirs = run_cfg.get(section, {}), rig_cfg.get(section, {})
+        for key in keys or sorted(set(ours) | set(theirs)):
+            if ours.get(key) != theirs.get(key):
+                out.append(f"{section}.{key} = {theirs.get(key)!r} on the rig, "
+                           f"{ours.get(key)!r} in this run")
+    return out
+
+
+class RemoteRun(Orchestrator):
+    """Runs one scenario's console site against a remote ``hil rig``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._marks: dict[str, dict[str, Any]] = {}
+        self.endpoint = self.cfg["link"]["endpoint"]
+
+    def run(self) -> RunState:
+        session = watch = None
+        try:
+            session = self._connect()
+            if session is not None:
+                watch = session.liveliness().declare_subscriber(
+                    self.keys.alive("*"), self._on_alive, history=True)
+                if self._rig_up(session) and self._same_config(session) \
+                        and self._controller_up(session):
+                    self._play(session)
+        finally:
+            self._stop_all()
+            if session is not None:
+                self._fetch(session)
+                if watch is not None:
+                    watch.undeclare()
+                session.close()
+        return self.state
+
+    def _rig_up(self, session: Any) -> bool:
+        if self._await("rig", session):
+            return True
+        if self.state.reason and "did not come up" in self.state.reason:
+            self.state.reason = (f"no rig {self.keys.channel} answers at {self.endpoint} "
+                                 f"within {START_TIMEOUT_S:g} s: start `hil rig` on its host")
+        return False
+
+    def _same_config(self, session: Any) -> bool:
+        """The rig runs this run's rig-site configuration (else the run stops, saying how)."""
+        try:
+            rig_cfg = tomllib.loads(fetch(session, self.keys, CONFIG_RECORD).decode())
+        except (LinkError, tomllib.TOMLDecodeError) as err:
+            self.stop(f"cannot read the rig's configuration: {err}")
+            return False
+        differ = rig_site_differences(self.cfg, rig_cfg)
+        if differ:
+            name = self.scenario.name if self.scenario else "SCENARIO"
+            self.stop(f"the rig runs another configuration than this run ({'; '.join(differ)})"
+                      f": start it with `hil rig --scenario {name}` (and the same --set)")
+        return not differ
+
+    def _controller_up(self, session: Any) -> bool:
+        if self.cfg["controller"]["kind"] != "external":
+            return super()._controller_up(session)
+        self.tell("hil run: controller.kind = external: not started here and not waited for "
+                  "(its heartbeat is on the rig's bus)")
+        return True
+
+    def _started(self, session: Any, t0: float) -> None:
+        try:
+            for name in LIVE_PROCESSES:
+                self._marks[name] = fetch_live(session, self.keys, name)
+        except LinkError as err:
+            self.stop(f"the rig's summaries at the start: {err}")
+            return
+        self.state.t0_tick = tick_at_wall(self._marks["emulator"], t0, TS_S)
+
+    def _failed(self, ended_ok: tuple[str, ...] = ()) -> bool:
+        if super()._failed(ended_ok):
+            return True
+        put, gone = self._seen.get("rig", (0.0, 0.0))
+        if 0.0 < put < gone:
+            self._cut(f"the rig stopped answering at {self.endpoint} (its liveliness token "
+                      f"{self.keys.alive('rig')} is gone)")
+            self.tell(f"hil run: {self.state.reason}")
+            self._stop.set()
+            return True
+        return False
+
+    def _fetch(self, session: Any) -> None:
+        """The rig's records of the run into the run folder (what there is, when cut short)."""
+        if self.state.t0_tick is None or len(self._marks) < len(LIVE_PROCESSES):
+            return
+        assert self.scenario is not None
+        low = math.floor(self.state.t0_tick) - MARGIN_TICKS
+        high = math.ceil(self.state.t0_tick + self.scenario.duration_s / TS_S) + MARGIN_TICKS
+        self.tell(f"hil run: fetching the rig's records of ticks {low}..{high}")
+        try:
+            summaries = {name: fetch_live(session, self.keys, name, self._marks[name])
+                         for name in LIVE_PROCESSES}
+            behind = high + FLUSH_EVERY - int(summaries["emulator"]["tick"])
+            if behind > 0:  # the ground truth of the last ticks is written by now
+                time.sleep(behind * TS_S)
+            for name, body in summaries.items():
+                jsondoc.write(self.folder / f"{name}.json", body)
+            (self.folder / "truth.csv").write_bytes(
+                fetch(session, self.keys, "truth.csv", low, high))
+            assert self.state.bus_log is not None
+            self.state.bus_log.write_bytes(fetch(session, self.keys, "bus.log", low, high))
+        except LinkError as err:
+            self._cut(f"the rig's records could not be fetched: {err}")
+            self.tell(f"hil run: {self.state.reason}")
