@@ -19,6 +19,7 @@ from typing import Any
 
 from protocol.errors import LinkError
 from protocol.live import fetch_live, tick_at_wall
+from protocol.sessions import client_session
 from protocol.timing import TS_S
 from rig.records import jsondoc
 from rig.records.serve import fetch
@@ -72,6 +73,17 @@ class RemoteRun(Orchestrator):
                     watch.undeclare()
                 session.close()
         return self.state
+
+    def _connect(self) -> Any:
+        """A session to the rig's gateway, tried once: the rig is up already, and what keeps a
+        console host from it (an address, a certificate) does not mend itself."""
+        try:
+            return client_session(self.cfg, self.who, self.cfg["link"]["connect_timeout_s"],
+                                  self.role)
+        except LinkError as err:
+            self.stop(f"{err}: is `hil rig` running there?" if "Connection refused" in str(err)
+                      else str(err))
+            return None
 
     def _rig_up(self, session: Any) -> bool:
         if self._await("rig", session):

@@ -47,8 +47,9 @@ def test_a_controller_killed_before_it_wrote_its_trace_leaves_nan_rows(tmp_path)
     from controller.node import StepRow
     from emulator.truth import TruthRow
     from rig import config
+    from rig.records import tickcsv
     from rig.records.tickcsv import TickCsvWriter
-    from rig.runs.merge import controller_events, merge
+    from rig.runs.merge import controller_events, merge, t0_tick
 
     t0 = 1000.0
     truth = TickCsvWriter(tmp_path / "truth.csv", TruthRow._fields)
@@ -60,8 +61,27 @@ def test_a_controller_killed_before_it_wrote_its_trace_leaves_nan_rows(tmp_path)
         first.write(StepRow(tick, tick * TS, 0.1, *[0.0] * 14, 0, tick))
     first.close()
     files = [tmp_path / "controller-1.csv", tmp_path / "controller-2.csv"]  # the 2nd never wrote
-    out = merge(tmp_path, config.load(REPO / "hil.toml"), files, t0, 1.0, [])
+    rows = tickcsv.read(tmp_path / "truth.csv")
+    assert t0_tick(rows, t0) == 0.0
+    out = merge(rows, config.load(REPO / "hil.toml"), files, t0_tick(rows, t0), 1.0, [])
     assert len(out["tick"]) == 20
     assert np.all(out["reference_rad"][:10] == 0.1)
     assert np.all(np.isnan(out["controller_step_us"][10:]))
     assert controller_events(tmp_path / "controller-2.json", files[1], {}, "lock_events") == []
+
+
+def test_scenario_time_is_rig_time_whatever_the_wall_times() -> None:
+    from rig import config
+    from rig.runs.merge import merge, t0_tick, wall_at
+
+    ticks = np.arange(100, 200, dtype=float)
+    walls = 5000.0 + ticks * TS + np.where(ticks % 7 == 0, 0.0015, 0.0)  # late ticks
+    truth = {name: np.zeros(len(ticks)) for name in
+             ("theta_m_ref_applied_rad", "theta_m_rad", "theta_t_rad", "gauge_true_nm",
+              "gauge_meas_nm", "encoder_rad", "drive_state")}
+    truth.update(tick=ticks, wall_s=walls, payload_kg=np.full(len(ticks), 0.05),
+                 cmd_due_tick=np.full(len(ticks), -1.0))
+    out = merge(truth, config.load(REPO / "hil.toml"), [], 120.25, 0.1, [])
+    assert out["tick"][0] == 121 and len(out["tick"]) == 50
+    assert np.allclose(out["t_s"], (out["tick"] - 120.25) * TS), "ticks, not wall times"
+    assert t0_tick(truth, wall_at(truth, 150.0)) == 150.0
