@@ -1,5 +1,6 @@
-"""Shared fixtures: a private udp_multicast port per test, the test's own bus node, the ``hil``
-processes of a test (tests.nodes), and the retry marker of the tests that measure real time."""
+"""Shared fixtures: a private udp_multicast port per test, the test's own bus node, a pair of
+Zenoh sessions, the ``hil`` processes of a test (tests.nodes), and the retry marker of the tests
+that measure real time."""
 
 from __future__ import annotations
 
@@ -56,6 +57,21 @@ def nodes(port: int, tmp_path: Path):
 @pytest.fixture
 def bus_cfg(port: int) -> dict:
     return {**config.load(REPO / "hil.toml")["bus"], "port": port}
+
+
+@pytest.fixture
+def zenoh_pair(port: int):
+    """(rig, console): a listening Zenoh session and a client of it, on a private port."""
+    import zenoh
+
+    from protocol.sessions import session_config
+
+    endpoint = f"tcp/127.0.0.1:{port - 20000}"
+    rig = zenoh.open(session_config([endpoint], listen=True))
+    console = zenoh.open(session_config([endpoint], listen=False))
+    yield rig, console
+    console.close()
+    rig.close()
 
 
 @pytest.fixture

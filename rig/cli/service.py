@@ -39,7 +39,8 @@ def run(args: argparse.Namespace) -> int:
     if security.on:
         security.tls_settings(listen=True)
         security.tls_settings(listen=False)
-    folder = run_folder.new_folder(f"rig-{cfg['rig']['name']}", "hil", Path(args.records))
+    folder = run_folder.new_folder(f"rig-{cfg['rig']['name']}", "hil", Path(args.records),
+                                   "--records")
     tell(f"config {config.origin(path)}"
          + (f"; scenario {config.origin(scen.path)} ([config] only)" if scen else ""))
     service = RigService(rig_cfg, folder, str(path), args.overrides, scen, tell=tell)

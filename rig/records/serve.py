@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import csv
 import io
+import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
@@ -31,35 +33,69 @@ def records_key(keys: LinkKeys, name: str = "**") -> str:
     return f"{keys.channel}/{RECORDS}/{name}"
 
 
-def window(text: str, from_tick: int | None, to_tick: int | None) -> str:
-    """The header and the rows of a tick CSV with from_tick <= tick <= to_tick."""
-    lines = text.splitlines(keepends=True)
-    if not lines or not lines[0].startswith(TICK_COLUMN + ","):
-        return text
-    low = -1 if from_tick is None else from_tick
-    high = None if to_tick is None else to_tick
-    out = [lines[0]]
-    for line in lines[1:]:
-        head = line.partition(",")[0]
-        if not line.endswith("\n") or not head.strip().lstrip("-").isdigit():
-            continue  # a row being written when the file was read
-        tick = int(head)
-        if tick >= low and (high is None or tick <= high):
-            out.append(line)
-    return "".join(out)
+def tick_of(line: bytes) -> float | None:
+    """The tick of a tick-CSV row (None: the header, or a row being written)."""
+    head = line.partition(b",")[0]
+    return float(head) if line.endswith(b"\n") and head.lstrip(b"-").isdigit() else None
 
 
-def wall_window(text: str, low: float, high: float) -> str:
-    """The lines of a candump log (``(timestamp) channel id#data``) stamped within [low, high]."""
-    out = []
-    for line in text.splitlines(keepends=True):
-        stamp = line[1:line.find(")")] if line.startswith("(") else ""
-        try:
-            if low <= float(stamp) <= high:
+def stamp_of(line: bytes) -> float | None:
+    """The timestamp of a candump log line ``(timestamp) channel id#data``."""
+    if not (line.startswith(b"(") and line.endswith(b"\n")):
+        return None
+    try:
+        return float(line[1:line.find(b")")])
+    except ValueError:
+        return None
+
+
+def _first_at(fh: BinaryIO, size: int, key: Callable[[bytes], float | None],
+              target: float) -> int:
+    """The offset of the first line whose key is >= ``target``, by bisection over the file's
+    bytes (its lines are in key order), so a long-running rig's records are not read whole."""
+    def line_start(offset: int) -> int:
+        if offset == 0:
+            return 0
+        fh.seek(offset - 1)
+        fh.readline()
+        return fh.tell()
+
+    def at_or_after(offset: int) -> bool:
+        fh.seek(line_start(offset))
+        for line in iter(fh.readline, b""):
+            value = key(line)
+            if value is not None:
+                return value >= target
+        return True
+
+    low, high = 0, size
+    while low < high:
+        mid = (low + high) // 2
+        if at_or_after(mid):
+            high = mid
+        else:
+            low = mid + 1
+    return line_start(low)
+
+
+def read_window(path: Path, key: Callable[[bytes], float | None], low: float | None,
+                high: float | None, header: bool = False) -> bytes:
+    """The lines of ``path`` whose key is within [low, high] (either None: open), after its
+    first line with ``header``."""
+    with path.open("rb") as fh:
+        first = fh.readline()
+        out = [first] if header else []
+        size = fh.seek(0, 2)
+        fh.seek(0 if low is None else _first_at(fh, size, key, low))
+        for line in iter(fh.readline, b""):
+            value = key(line)
+            if value is None:
+                continue
+            if high is not None and value > high:
+                break
+            if low is None or value >= low:
                 out.append(line)
-        except ValueError:
-            continue
-    return "".join(out)
+    return b"".join(out)
 
 
 class RecordServer:
@@ -85,32 +121,25 @@ class RecordServer:
         path = (self.folder / name).resolve()
         if self.folder not in path.parents or not path.is_file():
             raise LinkError(f"records: no file {name!r} in the rig's records")
-        text = path.read_text()
         if path.suffix == ".log" and (self.folder / TRUTH).is_file():
-            return wall_window(text, *self._walls(from_tick, to_tick)).encode()
-        return window(text, from_tick, to_tick).encode()
+            return read_window(path, stamp_of, *self._walls(from_tick, to_tick))
+        with path.open("rb") as fh:
+            tick_csv = fh.readline().startswith(TICK_COLUMN.encode() + b",")
+        if tick_csv:
+            return read_window(path, tick_of, from_tick, to_tick, header=True)
+        return path.read_bytes()
 
-    def _walls(self, from_tick: int | None, to_tick: int | None) -> tuple[float, float]:
-        """The wall times [s] of the window's first and last tick in the ground truth."""
-        low, high = -float("inf"), float("inf")
-        with (self.folder / TRUTH).open() as fh:
-            rows = csv.reader(fh)
-            header = next(rows, [])
-            wall = header.index("wall_s") if "wall_s" in header else None
-            if wall is None:
-                return low, high
-            first = last = None
-            for row in rows:
-                if len(row) != len(header):
-                    continue
-                tick = int(row[0])
-                if from_tick is None or tick >= from_tick:
-                    if to_tick is not None and tick > to_tick:
-                        break
-                    first = float(row[wall]) if first is None else first
-                    last = float(row[wall])
-        return (low if from_tick is None or first is None else first,
-                high if to_tick is None or last is None else last)
+    def _walls(self, from_tick: int | None, to_tick: int | None
+               ) -> tuple[float | None, float | None]:
+        """The wall times [s] of the window's first and last tick in the ground truth (None:
+        open)."""
+        text = read_window(self.folder / TRUTH, tick_of, from_tick, to_tick, header=True).decode()
+        found = list(csv.DictReader(io.StringIO(text)))
+        if not found or "wall_s" not in found[0]:  # no tick of the window (yet): no frame
+            return (None, None) if from_tick is None and to_tick is None else (math.inf,
+                                                                                 math.inf)
+        return (None if from_tick is None else float(found[0]["wall_s"]),
+                None if to_tick is None else float(found[-1]["wall_s"]))
 
     def _on_query(self, query: Any) -> None:
         self.queries += 1

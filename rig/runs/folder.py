@@ -16,6 +16,7 @@ from typing import Any
 import tomli_w
 
 from protocol import compiled
+from protocol.errors import InputError
 from rig.records import jsondoc
 from rig.scenario import Scenario
 
@@ -23,8 +24,9 @@ RUNS = Path("runs")
 CHECKOUT = Path(__file__).resolve().parents[2]
 
 
-def new_folder(scenario: str, mode: str, root: Path = RUNS) -> Path:
-    """A fresh folder: ``<scenario>-<stamp>`` for HIL, ``<scenario>-sil-<stamp>`` for SIL."""
+def new_folder(scenario: str, mode: str, root: Path = RUNS, what: str = "--runs") -> Path:
+    """A fresh folder: ``<scenario>-<stamp>`` for HIL, ``<scenario>-sil-<stamp>`` for SIL;
+    InputError naming ``what`` (the option that chose ``root``) when it cannot be made."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = f"{scenario}-{stamp}" if mode == "hil" else f"{scenario}-{mode}-{stamp}"
     folder = root / name
@@ -32,7 +34,10 @@ def new_folder(scenario: str, mode: str, root: Path = RUNS) -> Path:
     while folder.exists():
         folder = root / f"{name}-{n}"
         n += 1
-    folder.mkdir(parents=True)
+    try:
+        folder.mkdir(parents=True)
+    except OSError as err:
+        raise InputError(f"{what} {root}: cannot make a folder there ({err.strerror})") from None
     return folder
 
 

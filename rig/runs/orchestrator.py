@@ -128,8 +128,7 @@ class Orchestrator:
                 watch = session.liveliness().declare_subscriber(
                     self.keys.alive("*"), self._on_alive, history=True)
                 if self._await("gateway", session) and self._await("emulator", session):
-                    if self._controller_up(session):
-                        self._play(session)
+                    self._rig_is_up(session)
         finally:
             self._stop_all()
             if watch is not None:
@@ -137,6 +136,11 @@ class Orchestrator:
             if session is not None:
                 session.close()
         return self.state
+
+    def _rig_is_up(self, session: Any) -> None:
+        """The gateway and the emulator are up: start the controller and play the scenario."""
+        if self._controller_up(session):
+            self._play(session)
 
     # -- processes ------------------------------------------------------------------------------
 

@@ -38,35 +38,22 @@ class RigService(Orchestrator):
         alone); records go to ``folder``."""
         super().__init__(cfg, scenario, folder, config_path, overrides, tell=tell)
         self.who = "hil rig"
-        self.serving = False
 
     def run(self) -> RunState:
         (self.folder / CONFIG_RECORD).write_text(tomli_w.dumps(without_secrets(self.cfg)))
-        session = watch = server = token = None
+        return super().run()
+
+    def _rig_is_up(self, session: Any) -> None:
+        """Announce the rig and serve its records until stopped or one of its processes fails."""
+        server = RecordServer(session, self.keys, self.folder).start()
+        token = session.liveliness().declare_token(self.keys.alive("rig"))
         try:
-            self._start_rig()
-            session = self._connect()
-            if session is not None:
-                watch = session.liveliness().declare_subscriber(
-                    self.keys.alive("*"), self._on_alive, history=True)
-                if self._await("gateway", session) and self._await("emulator", session):
-                    server = RecordServer(session, self.keys, self.folder).start()
-                    token = session.liveliness().declare_token(self.keys.alive("rig"))
-                    self._serve()
+            self._serve()
         finally:
-            self.serving = False
-            for entity in (token, watch):
-                if entity is not None:
-                    entity.undeclare()
-            if server is not None:
-                server.close()
-            self._stop_all()
-            if session is not None:
-                session.close()
-        return self.state
+            token.undeclare()
+            server.close()
 
     def _serve(self) -> None:
-        self.serving = True
         endpoint = self.cfg["link"]["endpoint"]
         self.tell(f"hil rig: {self.keys.channel} serving on {endpoint}, records in "
                   f"{self.folder}; `hil run SCENARIO --rig {endpoint}` plays from a console "

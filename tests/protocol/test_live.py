@@ -4,14 +4,12 @@ Zenoh sessions, whole and since an earlier reply."""
 from __future__ import annotations
 
 import pytest
-import zenoh
 from hypothesis import given
 from hypothesis import strategies as st
 
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
 from protocol.live import LiveSummary, fetch_live, mark_of, minus, since, tick_at_wall
-from protocol.sessions import session_config
 
 KEYS = LinkKeys("bench1")
 counts = st.dictionaries(st.sampled_from("abcd"), st.integers(0, 10**6))
@@ -47,18 +45,8 @@ class Counting:
                       "max_s": max(new, default=None)}, base, ("frames",))
 
 
-@pytest.fixture
-def sessions(port: int):
-    endpoint = f"tcp/127.0.0.1:{port - 20000}"
-    rig = zenoh.open(session_config([endpoint], listen=True))
-    console = zenoh.open(session_config([endpoint], listen=False))
-    yield rig, console
-    console.close()
-    rig.close()
-
-
-def test_a_console_gets_what_came_between_two_replies(sessions):
-    rig, console = sessions
+def test_a_console_gets_what_came_between_two_replies(zenoh_pair):
+    rig, console = zenoh_pair
     state = Counting()
     live = LiveSummary(rig, KEYS, "emulator", state.summary)
     try:

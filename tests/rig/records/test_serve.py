@@ -4,17 +4,16 @@ by rig-time window; and the window itself, property-based."""
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 import pytest
-import zenoh
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.errors import LinkError
 from protocol.link import LinkKeys
-from protocol.sessions import session_config
-from rig.records.serve import RecordServer, fetch, rows, wall_window, window
+from rig.records.serve import RecordServer, fetch, read_window, rows, stamp_of, tick_of
 
 KEYS = LinkKeys("bench1")
 
@@ -23,31 +22,32 @@ def truth_csv(ticks: range) -> str:
     return "tick,t_s,theta_t_rad\n" + "".join(f"{k},{k * 0.002:.3f},{k * 1e-3}\n" for k in ticks)
 
 
+def _window_of(text: str, key, low, high) -> str:
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "records"
+        path.write_text(text)
+        return read_window(path, key, low, high, header=key is tick_of).decode()
+
+
+@settings(max_examples=200, deadline=None)
 @given(st.lists(st.integers(0, 10_000), unique=True), st.integers(-5, 10_005) | st.none(),
        st.integers(-5, 10_005) | st.none())
 def test_the_window_keeps_exactly_the_rows_in_it(ticks, low, high):
+    ticks = sorted(ticks)
     text = "tick,x\n" + "".join(f"{k},{k}\n" for k in ticks)
-    kept = [int(line.split(",")[0]) for line in window(text, low, high).splitlines()[1:]]
-    assert kept == [k for k in ticks if (low is None or k >= low) and (high is None or k <= high)]
+    got = _window_of(text, tick_of, low, high).splitlines()
+    assert got[0] == "tick,x"
+    assert [int(line.split(",")[0]) for line in got[1:]] == \
+        [k for k in ticks if (low is None or k >= low) and (high is None or k <= high)]
 
 
 def test_a_row_being_written_is_left_out():
-    assert window("tick,x\n1,a\n2,b\n3", None, None) == "tick,x\n1,a\n2,b\n"
-    assert window('{"a": 1}', 0, 1) == '{"a": 1}', "not a tick CSV: whole"
+    assert _window_of("tick,x\n1,a\n2,b\n3", tick_of, None, None) == "tick,x\n1,a\n2,b\n"
+    assert _window_of("tick,x\n1,a\n2,b\n3", tick_of, 2, None) == "tick,x\n2,b\n"
 
 
-@pytest.fixture
-def sessions(port: int):
-    endpoint = f"tcp/127.0.0.1:{port - 20000}"
-    rig = zenoh.open(session_config([endpoint], listen=True))
-    console = zenoh.open(session_config([endpoint], listen=False))
-    yield rig, console
-    console.close()
-    rig.close()
-
-
-def test_a_console_fetches_a_rig_time_window(sessions, tmp_path: Path):
-    rig, console = sessions
+def test_a_console_fetches_a_rig_time_window(zenoh_pair, tmp_path: Path):
+    rig, console = zenoh_pair
     (tmp_path / "truth.csv").write_text(truth_csv(range(0, 5000)))
     (tmp_path / "gateway.json").write_text(json.dumps({"counts": {"forwarded": 7}}))
     (tmp_path.parent / "secret.txt").write_text("not a record")
@@ -81,15 +81,18 @@ def truth_with_walls(ticks: range, wall0: float) -> str:
                                          for k in ticks)
 
 
+@settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(0, 100), unique=True), st.floats(-1, 101), st.floats(-1, 101))
 def test_the_wall_window_keeps_exactly_the_frames_in_it(stamps, low, high):
+    stamps = sorted({float(f"{t:.6f}") for t in stamps})
     text = "".join(f"({t:.6f}) can0 010#00\n" for t in stamps) + "not a frame\n"
-    kept = [float(line[1:line.index(")")]) for line in wall_window(text, low, high).splitlines()]
-    assert kept == [float(f"{t:.6f}") for t in stamps if low <= float(f"{t:.6f}") <= high]
+    got = _window_of(text, stamp_of, low, high).splitlines()
+    assert [float(line[1:line.index(")")]) for line in got] == \
+        [t for t in stamps if low <= t <= high]
 
 
-def test_a_bus_log_is_windowed_by_the_ticks_wall_times(sessions, tmp_path: Path):
-    rig, console = sessions
+def test_a_bus_log_is_windowed_by_the_ticks_wall_times(zenoh_pair, tmp_path: Path):
+    rig, console = zenoh_pair
     wall0 = 1.7e9
     (tmp_path / "truth.csv").write_text(truth_with_walls(range(0, 1000), wall0))
     (tmp_path / "bus.log").write_text("".join(f"({wall0 + k * 0.002 + 1e-4:.6f}) can0 010#00\n"
