@@ -25,7 +25,7 @@ from emulator.faults import Fault
 from emulator.node import EmulatorNode
 from protocol.errors import HilError
 from protocol.faults import EMULATOR, owner
-from protocol.link import FaultAck, FaultCommand, LinkKeys
+from protocol.link import RESET, FaultAck, FaultCommand, LinkKeys
 from protocol.live import LiveSummary
 from protocol.security import LinkSecurity
 from protocol.sessions import direct_callback, open_session
@@ -45,6 +45,8 @@ class FaultListener:
         self._closed = False
         self._chained = node.on_fault
         node.on_fault = self._applied
+        node.on_reset = self._was_reset
+        self._resets: deque[str] = deque()
         self._thread = threading.Thread(target=self._serve, name="fault-listener", daemon=True)
 
     def start(self) -> FaultListener:
@@ -74,6 +76,8 @@ class FaultListener:
         publisher = session.declare_publisher(self.keys.fault_ack)
         entities = [publisher, session.declare_subscriber(self.keys.fault(),
                                                direct_callback(self._on_command)),
+                    session.declare_subscriber(self.keys.reset,
+                                               direct_callback(self._on_reset)),
                     session.liveliness().declare_token(self.keys.alive("emulator")),
                     LiveSummary(session, self.keys, "emulator", self.node.snapshot)]
         try:
@@ -109,7 +113,25 @@ class FaultListener:
             self._pending.append((fault, cmd.request_id))
         self.node.inject(fault)
 
+    def _on_reset(self, sample: Any) -> None:
+        """A reset request (protocol.link.LinkKeys.reset): done at the next tick, then acked."""
+        try:
+            cmd = FaultCommand.decode(RESET, sample.payload.to_bytes())
+        except ValueError:
+            return
+        with self._lock:
+            self._resets.append(cmd.request_id)
+        self.node.request_reset()
+
     # -- emulator tick thread -------------------------------------------------------------------
+
+    def _was_reset(self, rig_t_s: float) -> None:
+        t_effective = time.time()
+        with self._lock:
+            requests, self._resets = list(self._resets), deque()
+        for request_id in requests:
+            self._acks.put(FaultAck(request_id, RESET, 0.0, None, EMULATOR, t_effective,
+                                    rig_t_s=round(rig_t_s, 6)))
 
     def _applied(self, fault: Fault, rig_t_s: float) -> None:
         t_effective = time.time()

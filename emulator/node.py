@@ -41,6 +41,13 @@ COUNTERS = ("sent", "received", "dropped", "too_early", "lost_frames")
 class EmulatorNode:
     """Runs the rig's emulated devices on ``bus`` until ``stop()`` or ``duration_s``."""
 
+    plant: FlexibleLinkPlant
+    encoder: Encoder
+    gauge: GaugeAmplifier
+    drive: Drive
+    _commands: SetPointQueue[dict[str, float]]
+    _cmd_due_tick: int
+
     def __init__(self, cfg: dict[str, Any], bus: can.BusABC,
                  record: Callable[[TruthRow], None] | None = None,
                  on_second: Callable[[dict[str, Any]], None] | None = None,
@@ -50,11 +57,7 @@ class EmulatorNode:
         (default: on ``time.perf_counter``, with hil.toml [timing])."""
         self.cfg = cfg
         self.bus = bus
-        self.plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
-        self.plant.reset()
-        self.encoder = Encoder.from_config(cfg)
-        self.gauge = GaugeAmplifier.from_config(cfg)
-        self.drive = Drive.from_config(cfg, TS_S)
+        self._power_on()
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
@@ -64,14 +67,13 @@ class EmulatorNode:
         self.record = record
         self.on_second = on_second
         self._drive_cmd_id = message("DRIVE_CMD").frame_id
-        self._commands: SetPointQueue[dict[str, float]] = SetPointQueue(
-            ticks(cfg["timing"]["set_point_max_lead_s"]))
-        self._cmd_due_tick = -1
         self._next_frames: list[tuple[str, can.Message]] = []
         self._stop = False
         self._faults: queue.SimpleQueue[Fault] = queue.SimpleQueue()
         self._corrupt: Counter[int] = Counter()
         self.on_fault: Callable[[Fault, float], None] | None = None
+        self.on_reset: Callable[[float], None] | None = None
+        self._reset_requested = False
 
     def inject(self, fault: Fault) -> None:
         """Queue ``fault`` (thread-safe); it takes effect at the next tick, then ``on_fault``
@@ -80,6 +82,26 @@ class EmulatorNode:
         if problem:
             raise ValueError(problem)
         self._faults.put(fault)
+
+    def request_reset(self) -> None:
+        """Put the devices back as at power-on at the next tick (thread-safe): the arm at rest
+        at 0, the drive, the sensors and the configured plant, as a fresh emulator has them,
+        while the rig clock goes on; ``on_reset`` is then called with the rig time [s]."""
+        self._reset_requested = True
+
+    def _power_on(self, implausible: int = 0, too_early: int = 0) -> None:
+        """The devices as configured, the arm at rest at 0; the drop counts go on from those
+        given."""
+        cfg = self.cfg
+        self.plant = FlexibleLinkPlant(PlantParams.from_config(cfg), TS_S)
+        self.plant.reset()
+        self.encoder = Encoder.from_config(cfg)
+        self.gauge = GaugeAmplifier.from_config(cfg)
+        self.drive = Drive.from_config(cfg, TS_S)
+        self.drive.envelope.implausible = implausible
+        self._commands = SetPointQueue(ticks(cfg["timing"]["set_point_max_lead_s"]))
+        self._commands.too_early = too_early
+        self._cmd_due_tick = -1
 
     def stop(self) -> None:
         """Ask the loop to end after the present tick (safe from a signal handler)."""
@@ -165,6 +187,11 @@ class EmulatorNode:
                 self.clock.mark()
 
     def _apply_faults(self, now: float) -> None:
+        if self._reset_requested:
+            self._reset_requested = False
+            self._power_on(self.drive.envelope.implausible, self._commands.too_early)
+            if self.on_reset:
+                self.on_reset(now)
         while not self._faults.empty():
             fault = self._faults.get()
             if fault.kind == "corrupt" and fault.frame_id is not None:

@@ -37,6 +37,10 @@ T = TypeVar("T")
 
 # -- key expressions ----------------------------------------------------------------------------
 
+RESET = "reset"
+"""The emulator's power-on reset: its key's last chunk, and the kind of its command and ack."""
+
+
 @dataclass(frozen=True)
 class LinkKeys:
     """The key expressions of one rig, ``hil/<rig>/...``."""
@@ -72,6 +76,12 @@ class LinkKeys:
     @property
     def ref(self) -> str:
         return f"{self.channel}/ref"
+
+    @property
+    def reset(self) -> str:
+        """The console's request to put the emulated rig back as at power-on (a FaultCommand
+        of kind RESET, acked on ``fault/ack``)."""
+        return f"{self.channel}/{RESET}"
 
     def telemetry(self, name: str = "**") -> str:
         return f"{self.channel}/telemetry/{name}"

@@ -44,7 +44,7 @@ READ_MESSAGES = ("declare_subscriber", "query", "liveliness_query",
 ROLES = ("console", "controller", "rig", "monitor")
 FAULT_REQUEST = "fault/<kind>"  # fault/ of every kind of protocol.faults.KINDS (not fault/ack)
 RIGHTS = {  # role -> (keys it may put, keys it may answer queries on, its liveliness tokens)
-    "console": (("ref", FAULT_REQUEST), (), ("alive/console",)),
+    "console": (("ref", FAULT_REQUEST, "reset"), (), ("alive/console",)),
     "controller": (("can/down", "telemetry/controller"), (), ("alive/*",)),
     "rig": (("fault/ack", "telemetry/truth/**", "records/**"), ("records/**",),
             ("alive/emulator", "alive/rig")),

@@ -22,11 +22,12 @@ class FaultTimeout(LinkError):
 
 
 def send_fault(session: Any, keys: LinkKeys, cmd: FaultCommand, timeout_s: float,
-               note: str = "") -> FaultAck:
-    """Wait until the process owning ``cmd`` is alive, publish ``cmd`` and wait for its ack,
-    all within ``timeout_s`` [s]; raises FaultTimeout (its message ends with ``note``)."""
+               note: str = "", key: str | None = None, target: str | None = None) -> FaultAck:
+    """Wait until the process owning ``cmd`` (or ``target``) is alive, publish ``cmd`` (on
+    ``key``, default its ``fault/<kind>``) and wait for its ack, all within ``timeout_s`` [s];
+    raises FaultTimeout (its message ends with ``note``)."""
     end = time.monotonic() + timeout_s
-    target = owner(cmd.kind, cmd.frame_id)
+    target = target or owner(cmd.kind, cmd.frame_id)
     hint = "hil gateway" if target == GATEWAY else "hil emulator --zenoh"
     if not wait_alive(session, keys.alive(target), timeout_s):
         raise FaultTimeout(f"fault {cmd.kind}: the {target} is not alive (no "
@@ -46,7 +47,7 @@ def send_fault(session: Any, keys: LinkKeys, cmd: FaultCommand, timeout_s: float
 
     subscriber = session.declare_subscriber(keys.fault_ack, direct_callback(on_ack))
     try:
-        session.put(keys.fault(cmd.kind), cmd.encode())
+        session.put(key or keys.fault(cmd.kind), cmd.encode())
         if not done.wait(max(0.0, end - time.monotonic())):
             raise FaultTimeout(f"fault {cmd.kind}: no ack from the {target} on {keys.fault_ack} "
                                f"within {timeout_s:g} s (is `{hint}` running?){note}")

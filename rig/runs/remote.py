@@ -18,9 +18,12 @@ import tomllib
 from typing import Any
 
 from protocol.errors import LinkError
+from protocol.faults import EMULATOR, GATEWAY, KINDS
+from protocol.link import RESET, FaultCommand
 from protocol.live import fetch_live, tick_at_wall
 from protocol.sessions import client_session
 from protocol.timing import TS_S
+from rig.console.faults import send_fault
 from rig.records import jsondoc
 from rig.records.serve import fetch
 from rig.records.tickcsv import FLUSH_EVERY
@@ -31,6 +34,9 @@ RIG_SITE = {section: None for section in ("plant", "motor", "drive", "encoder", 
 RIG_SITE["link"] = ("forward_delay_s", "return_delay_s", "jitter_s", "loss", "seed",
                     "release_from", "stamp_max_age_s", "playout_lead_s")
 """The configuration the rig site runs with (None: the whole section): a remote run's must match."""
+RESTORED = [kind for kind in KINDS.values() if kind.config_key and kind.owner == GATEWAY]
+"""The link faults that change a configured value: a remote run sets each back to its
+configuration first, as the reset does the emulator's (the rig keeps what an earlier run left)."""
 LIVE_PROCESSES = ("emulator", "gateway")
 MARGIN_TICKS = 50  # fetched around the run's ticks, as a one-host run's records have them
 
@@ -63,7 +69,7 @@ class RemoteRun(Orchestrator):
                 watch = session.liveliness().declare_subscriber(
                     self.keys.alive("*"), self._on_alive, history=True)
                 if self._rig_up(session) and self._same_config(session) \
-                        and self._controller_up(session):
+                        and self._restore(session) and self._controller_up(session):
                     self._play(session)
         finally:
             self._stop_all()
@@ -106,6 +112,33 @@ class RemoteRun(Orchestrator):
             self.stop(f"the rig runs another configuration than this run ({'; '.join(differ)})"
                       f": start it with `hil rig --scenario {name}` (and the same --set)")
         return not differ
+
+    def _restore(self, session: Any) -> bool:
+        """Put the emulated rig back as at power-on (the arm at rest at 0, the configured plant
+        and sensors) and the link's faultable values back to this run's configuration: a rig
+        keeps what an earlier run left (False: the rig did not acknowledge, the run stopped)."""
+        timeout_s = self.cfg["link"]["ack_timeout_s"]
+        try:
+            send_fault(session, self.keys, FaultCommand(RESET, 0.0), timeout_s,
+                       key=self.keys.reset, target=EMULATOR)
+        except LinkError as err:
+            self.stop(f"the rig could not be reset: {err}")
+            return False
+        said = ["the emulator as at power-on"]
+        for kind in RESTORED:
+            section, key = kind.config_key.split(".")
+            value = float(self.cfg[section][key])
+            try:
+                ack = send_fault(session, self.keys, FaultCommand(kind.name, value), timeout_s)
+            except LinkError as err:
+                self.stop(f"the rig's state could not be set to this run's configuration: {err}")
+                return False
+            if ack.error:
+                self.stop(f"the rig refused fault {kind.name} {value:g}: {ack.error}")
+                return False
+            said.append(f"{kind.name} {value:g}")
+        self.tell(f"hil run: the rig set to this run's configuration ({', '.join(said)})")
+        return True
 
     def _controller_up(self, session: Any) -> bool:
         if self.cfg["controller"]["kind"] != "external":

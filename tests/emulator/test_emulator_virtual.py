@@ -1,6 +1,7 @@
 """The emulator node on python-can's virtual backend (one process), and its fault hook."""
 
 import threading
+import time
 
 import numpy as np
 
@@ -66,3 +67,37 @@ def test_commands_are_judged_by_arrival_whatever_the_wall_clock_slew(monkeypatch
         assert node._newest_command(tick) == {"ThetaMRef": 0.1}
     finally:
         bus.shutdown()
+
+
+def test_a_reset_puts_the_rig_back_as_at_power_on_while_its_clock_goes_on():
+    cfg = config.load(overrides=["bus.interface=virtual", "bus.channel=test-reset"])
+    bus = open_bus(cfg["bus"])
+    rows, resets = [], []
+    node = EmulatorNode(cfg, bus, rows.append)
+    node.on_reset = resets.append
+    node.plant.reset(0.5)  # where an earlier run left the arm
+    node.drive.envelope.implausible = 3
+    node.inject(Fault("payload", 0.1))
+    node.inject(Fault("gauge-offset", 0.3))
+    runner = threading.Thread(target=node.run, args=(0.4,))
+    try:
+        runner.start()
+        while len(rows) < 50:
+            time.sleep(0.005)
+        before = node.snapshot()
+        node.request_reset()
+        runner.join()
+    finally:
+        bus.shutdown()
+    assert len(resets) == 1, "one reset, at the next tick"
+    at = next(row.tick for row in rows if row.t_s == resets[0])
+    assert rows[at - 1].payload_kg == 0.1 and rows[at - 1].theta_m_rad > 0.01, "not at rest yet"
+    assert node.plant.params.payload_kg == cfg["plant"]["payload_kg"] != 0.1
+    assert node.gauge.offset_nm == cfg["gauge"]["offset_nm"] != 0.3
+    assert abs(rows[-1].theta_m_rad) < 1e-6 and abs(rows[-1].theta_t_rad) < 1e-6
+    assert [row.tick for row in rows] == list(range(200)), "the rig clock went on"
+    after = node.snapshot(before)
+    assert after["received"]["implausible"] == 0 and node.drive.envelope.implausible == 3, \
+        "the drop counts carry on"
+    assert after["marks"]["lateness"] == 200
+    assert after["lateness"]["ticks"] == 200 - before["marks"]["lateness"]

@@ -185,7 +185,7 @@ def test_mtls_each_identity_puts_only_what_its_role_sends(port, tmp_path, keys, 
     assert "'monitor' from tls/127.0.0.1:" in log and "read-only" in log
     assert "'controller' from tls/127.0.0.1:" in log and "may put can/down" in log, log
     assert "ACL refused" in log and "'monitor' from tls/" in log
-    assert "only by 'console' on ref, fault/<kind>; 'controller' on can/down" in log, log
+    assert "only by 'console' on ref, fault/<kind>, reset; 'controller' on can/down" in log, log
     summary = json.loads((tmp_path / "gateway.json").read_text())
     assert summary["counts"]["down_frames"] == 1                 # the controller's probe only
     assert [(f["kind"], f["value"]) for f in summary["faults"]] == [("delay", 0.3)]
