@@ -137,9 +137,12 @@ class FaultRequests:
         self.wake()
 
     def apply_pending(self, now: float, publish: Callable[[bytes], Any],
-                      tick: int | None = None) -> None:
-        """Apply the queued requests at ``now`` [s], rig tick ``tick`` (None: not known yet),
-        and ``publish`` each ack (its ``rig_t_s`` is that tick's rig time)."""
+                      tick_at: Callable[[float], int | None] = lambda _: None) -> None:
+        """Apply the queued requests at ``now`` [s] and ``publish`` each ack (its ``rig_t_s``
+        the rig time of ``tick_at(now)``, the rig tick then; None: not known yet)."""
+        if self._pending.empty():
+            return
+        tick = tick_at(now)
         while not self._pending.empty():
             cmd = self._pending.get()
             with self.lock:

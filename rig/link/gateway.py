@@ -177,7 +177,7 @@ class Gateway:
                 break
             if self._bus_fd is not None:
                 self._drain_bus()
-            self.requests.apply_pending(now, self._ack.put, self.rig_clock.tick_at(now))
+            self.requests.apply_pending(now, self._ack.put, self.rig_clock.tick_at)
             self._release(now)
             if now >= next_heartbeat:
                 self._heartbeat(RUNNING, now)

@@ -271,6 +271,8 @@ def test_link_cut_trips_the_drive_watchdog_and_faults_reach_their_owners(nodes, 
     assert state_before == ENABLED and code == WATCHDOG
     assert FORWARD_DELAY_S + WATCHDOG_S - 0.05 < delay_s < FORWARD_DELAY_S + 0.3 + 1.0
     assert payload["by"] == "emulator" and payload["rig_t_s"] > 0
+    assert cut.by == "gateway" and cut.rig_t_s is not None and cut.rig_t_s > 0, \
+        "the gateway's acks carry the rig time too"
     assert corrupt_enc["by"] == "emulator" and corrupt_cmd["by"] == "gateway"
     summary = json.loads((tmp_path / "gateway.json").read_text())
     cuts = len(attempts)
