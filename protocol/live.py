@@ -64,9 +64,8 @@ class LiveSummary:
 
     def _on_query(self, query: Any) -> None:
         try:
-            payload = query.payload
-            base = json.loads(bytes(payload.to_bytes())) if payload is not None and \
-                len(payload.to_bytes()) else None
+            raw = b"" if query.payload is None else bytes(query.payload.to_bytes())
+            base = json.loads(raw) if raw else None
             if base is not None and not isinstance(base, dict):
                 raise ValueError("the payload must be an earlier reply (a JSON object)")
             query.reply(self.key, json.dumps(self.summary(base)).encode())

@@ -302,13 +302,14 @@ class Gateway:
                   "return": self.release_error_s["return"], "down_latency": down.latency_s,
                   "answer_lag": down.answer_lag_s, "round_trip": down.round_trip_s,
                   "up_put": self.up_put_s}
-        new = {name: store.since(mark_of(base, name)) for name, store in stores.items()}
+        totals = {name: store.total for name, store in stores.items()}  # then the samples up
+        new = {name: store.since(mark_of(base, name))[:max(0, totals[name] - mark_of(base, name))]
+               for name, store in stores.items()}  # to them: none counted twice or missed
         answered = list(self.requests.answered)
         return since({
             "t_s": self.uptime_s,
             "tick": self.rig_clock.newest,
-            "marks": {**{name: store.total for name, store in stores.items()},
-                      "faults": len(answered)},
+            "marks": {**totals, "faults": len(answered)},
             "counts": dict(self.counts),
             "dropped": dropped,
             "in_flight": in_flight,

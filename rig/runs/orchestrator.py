@@ -127,20 +127,29 @@ class Orchestrator:
             if session is not None:
                 watch = session.liveliness().declare_subscriber(
                     self.keys.alive("*"), self._on_alive, history=True)
-                if self._await("gateway", session) and self._await("emulator", session):
+                if self._rig_up(session):
                     self._rig_is_up(session)
         finally:
             self._stop_all()
             if watch is not None:
                 watch.undeclare()
             if session is not None:
+                self._ended(session)
                 session.close()
         return self.state
+
+    def _rig_up(self, session: Any) -> bool:
+        """Wait for the rig's processes (False: the run failed)."""
+        return self._await("gateway", session) and self._await("emulator", session)
 
     def _rig_is_up(self, session: Any) -> None:
         """The gateway and the emulator are up: start the controller and play the scenario."""
         if self._controller_up(session):
             self._play(session)
+
+    def _ended(self, session: Any) -> None:
+        """Every process it started has stopped; ``session`` is still open. On one host, the
+        records are in the run folder already."""
 
     # -- processes ------------------------------------------------------------------------------
 
@@ -261,15 +270,17 @@ class Orchestrator:
                     self.stop(f"the gateway is not reachable ({err})")
         return None
 
-    def _await(self, name: str, session: Any, ended_ok: tuple[str, ...] = ()) -> bool:
-        """Wait for ``alive/<name>`` while watching every process (False: the run failed)."""
+    def _await(self, name: str, session: Any, ended_ok: tuple[str, ...] = (),
+               missing: str | None = None) -> bool:
+        """Wait for ``alive/<name>`` while watching every process (False: the run failed, with
+        ``missing`` as the reason when the token never came)."""
         end = time.monotonic() + START_TIMEOUT_S
         while not (self._stop.is_set() or self._failed(ended_ok)):
             if wait_alive(session, self.keys.alive(name), 0.25):
                 return True
             if time.monotonic() > end:
-                self.stop(f"the {name} did not come up within {START_TIMEOUT_S:g} s "
-                          f"(see {self.folder / 'logs'})")
+                self.stop(missing or f"the {name} did not come up within {START_TIMEOUT_S:g} s "
+                                     f"(see {self.folder / 'logs'})")
         return False
 
     # -- the scenario ---------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from rig.console.faults import send_fault
 from rig.records import jsondoc
 from rig.records.serve import fetch
 from rig.records.tickcsv import FLUSH_EVERY
-from rig.runs.orchestrator import START_TIMEOUT_S, Orchestrator, RunState
+from rig.runs.orchestrator import START_TIMEOUT_S, Orchestrator
 from rig.runs.service import CONFIG_RECORD
 
 RIG_SITE = {section: None for section in ("plant", "motor", "drive", "encoder", "gauge")}
@@ -61,24 +61,8 @@ class RemoteRun(Orchestrator):
         self._marks: dict[str, dict[str, Any]] = {}
         self.endpoint = self.cfg["link"]["endpoint"]
 
-    def run(self) -> RunState:
-        session = watch = None
-        try:
-            session = self._connect()
-            if session is not None:
-                watch = session.liveliness().declare_subscriber(
-                    self.keys.alive("*"), self._on_alive, history=True)
-                if self._rig_up(session) and self._same_config(session) \
-                        and self._restore(session) and self._controller_up(session):
-                    self._play(session)
-        finally:
-            self._stop_all()
-            if session is not None:
-                self._fetch(session)
-                if watch is not None:
-                    watch.undeclare()
-                session.close()
-        return self.state
+    def _start_rig(self) -> None:
+        """Nothing to start: ``hil rig`` runs the rig's processes on its host."""
 
     def _connect(self) -> Any:
         """A session to the rig's gateway, tried once: the rig is up already, and what keeps a
@@ -92,12 +76,14 @@ class RemoteRun(Orchestrator):
             return None
 
     def _rig_up(self, session: Any) -> bool:
-        if self._await("rig", session):
-            return True
-        if self.state.reason and "did not come up" in self.state.reason:
-            self.state.reason = (f"no rig {self.keys.channel} answers at {self.endpoint} "
-                                 f"within {START_TIMEOUT_S:g} s: start `hil rig` on its host")
-        return False
+        return self._await("rig", session, missing=f"no rig {self.keys.channel} answers at "
+                           f"{self.endpoint} within {START_TIMEOUT_S:g} s: start `hil rig` on "
+                           "its host")
+
+    def _rig_is_up(self, session: Any) -> None:
+        """Checked, reset, then the controller and the scenario as on one host."""
+        if self._same_config(session) and self._restore(session):
+            super()._rig_is_up(session)
 
     def _same_config(self, session: Any) -> bool:
         """The rig runs this run's rig-site configuration (else the run stops, saying how)."""
@@ -168,7 +154,7 @@ class RemoteRun(Orchestrator):
             return True
         return False
 
-    def _fetch(self, session: Any) -> None:
+    def _ended(self, session: Any) -> None:
         """The rig's records of the run into the run folder (what there is, when cut short)."""
         if self.state.t0_tick is None or len(self._marks) < len(LIVE_PROCESSES):
             return
