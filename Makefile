@@ -1,16 +1,27 @@
-# Every target creates .venv/ on first use and installs the project into it (editable).
+# Every target creates .venv/ on first use and installs into it exactly what requirements.lock
+# pins (hashes checked, the toolchain included), then the project itself (editable).
 VENV   := .venv
 PY     := $(VENV)/bin/python
 HIL    := $(VENV)/bin/hil
 STAMP  := $(VENV)/.installed-stamp
+LOCK   := requirements.lock
+LOCKED := --generate-hashes --allow-unsafe --strip-extras --all-build-deps --no-emit-index-url \
+          --no-emit-find-links --extra test --extra compile --extra lock
 
-.PHONY: setup compiled run test test-fast test-hil lint bench docs clean
+.PHONY: setup compiled run test test-fast test-hil lint bench docs lock canary clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	python3 -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,compile]'
+	$(PY) -m pip install -q --require-hashes --no-deps -r $(LOCK)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -m pip check
 	touch $(STAMP)
+
+## requirements.lock anew from pyproject.toml's ranges, at the newest versions they allow
+## (then commit it with the change to pyproject.toml that needed it)
+lock:
+	test -x $(VENV)/bin/pip-compile || $(MAKE) $(STAMP)
+	$(VENV)/bin/pip-compile -q --upgrade $(LOCKED) -o $(LOCK) pyproject.toml
 
 ## the per-tick modules compiled (protocol.compiled); a no-op while the build matches the source,
 ## and the pure-Python modules run if it cannot be made
@@ -50,6 +61,11 @@ bench: $(STAMP) compiled
 	$(PY) benchmarks/estimators.py
 	$(PY) benchmarks/link.py
 	$(PY) benchmarks/sil_speed.py
+
+## the newest versions the ranges allow, in a throwaway venv (the lock untouched): what differs
+## from the lock, the compiled self-check, the SIL scenarios (~6 min; before `make lock`)
+canary:
+	bash .ci/canary
 
 clean:
 	rm -rf $(VENV) runs .compiled

@@ -72,11 +72,11 @@ class PlantParams:
     @property
     def omega(self) -> float:
         """Clamped-base vibration frequency sqrt(k/(m·l²)) [rad/s] at this payload."""
-        return float(self.omega_at(self.payload_kg))
+        return float(self.omega_at(np.array([self.payload_kg]))[0])
 
-    def omega_at(self, payload_kg: float | np.ndarray) -> float | np.ndarray:
-        """Clamped-base vibration frequency sqrt(k/(m·l²)) [rad/s] with tip mass ``payload_kg``
-        [kg] (a number or an array: the truth of a recorded trace)."""
+    def omega_at(self, payload_kg: np.ndarray) -> np.ndarray:
+        """Clamped-base vibration frequency sqrt(k/(m·l²)) [rad/s] at each tip mass of
+        ``payload_kg`` [kg] (an array: the truth of a recorded trace)."""
         return np.sqrt(self.stiffness_nm_per_rad / (payload_kg * self.length_m**2))
 
     @property

@@ -5,3 +5,7 @@ the compiled per-tick modules (``compiled``).
 
 Imports nothing of flexhil's other packages.
 """
+
+from protocol.numerics import pin as _pin_numerics
+
+_pin_numerics()  # before any flexhil module loads numpy: the same numerics on every host

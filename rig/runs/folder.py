@@ -4,6 +4,7 @@ folder also says what ran (:func:`describe`)."""
 
 from __future__ import annotations
 
+import hashlib
 import platform
 import shutil
 import subprocess
@@ -15,13 +16,14 @@ from typing import Any
 
 import tomli_w
 
-from protocol import compiled
+from protocol import compiled, numerics
 from protocol.errors import InputError
 from rig.records import jsondoc
 from rig.scenario import Scenario
 
 RUNS = Path("runs")
 CHECKOUT = Path(__file__).resolve().parents[2]
+LOCK_FILE = "requirements.lock"  # the exact versions and hashes make installs (Makefile)
 
 
 def new_folder(scenario: str, mode: str, root: Path = RUNS, what: str = "--runs") -> Path:
@@ -50,8 +52,8 @@ HIDDEN = "(hidden)"
 def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
     """Make the folder say what ran: ``config.toml`` (the effective configuration, after
     ``--set`` and the scenario's [config]), ``scenario.toml`` (the file as played) and
-    ``version.json`` (flexhil's version and git commit, the command line, Python, packages, and
-    whether the per-tick modules ran compiled)."""
+    ``version.json`` (flexhil's version and git commit, the command line, Python, packages, the
+    lock file's hash, whether the per-tick modules ran compiled and what pinned the numerics)."""
     (folder / "config.toml").write_text(tomli_w.dumps(without_secrets(cfg)))
     if scenario.path is not None and scenario.path.is_file():
         shutil.copyfile(scenario.path, folder / "scenario.toml")
@@ -60,7 +62,8 @@ def describe(folder: Path, cfg: dict[str, Any], scenario: Scenario) -> None:
         "command": [_hide_secret(arg) for arg in sys.argv],
         "scenario_file": str(scenario.path) if scenario.path else None,
         "python": platform.python_version(), "platform": platform.platform(),
-        "modules": compiled.install(),
+        "modules": compiled.install(), "numerics": numerics.in_force(),
+        "lock": lock_hash(),
         "packages": {name: _version(name) for name in PACKAGES}})
 
 
@@ -81,6 +84,13 @@ def _hide_secret(arg: str) -> str:
 
 def flexhil_version() -> str:
     return _version("flexhil") or "unknown"
+
+
+def lock_hash() -> str | None:
+    """``sha256:<hex>`` of the checkout's lock file (what ``make`` installs), None outside a
+    checkout."""
+    path = CHECKOUT / LOCK_FILE
+    return f"sha256:{hashlib.sha256(path.read_bytes()).hexdigest()}" if path.is_file() else None
 
 
 def git_commit() -> str | None:

@@ -222,7 +222,7 @@ def _columns(rows: list[bytes], rig: _Rig) -> dict[str, np.ndarray]:
     data = np.frombuffer(b"".join(rows), dtype=float).reshape(-1, len(RECORDED)).copy()
     out = {name: data[:, i] for i, name in enumerate(RECORDED)}
     p = rig.params
-    out["omega_truth"] = np.asarray(p.omega_at(out["payload_kg"]))
+    out["omega_truth"] = p.omega_at(out["payload_kg"])
     out["k_truth"] = np.full(len(data), p.stiffness_nm_per_rad)
     out["mu_truth"] = np.full(len(data), p.mu_s)
     return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import compiled
+from protocol import compiled, compiled_build
 
 CAN_BUILD = importlib.util.find_spec("mypyc") is not None
 RUN = """\
 import sys
 import numpy as np
-from protocol import compiled
+from protocol import compiled, compiled_build
 from rig import config, scenario
 from rig.runs.sil import simulate
 scen = scenario.load(sys.argv[1])
@@ -43,12 +44,12 @@ def _run(tmp_path: Path, mode: str, scenario: str, *overrides: str) -> dict[str,
 def test_the_build_matches_the_source() -> None:
     """Where mypyc is installed (``make`` installs it and builds), the build is current: a
     missing or stale one means every run took the pure-Python modules."""
-    assert compiled._built_files(compiled.cache_dir()), (
+    assert compiled.built_files(compiled.cache_dir()), (
         f"no compiled build matches the source in {compiled.CACHE}: python -m protocol.compiled")
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not compiled._built_files(compiled.cache_dir()),
+@pytest.mark.skipif(not compiled.built_files(compiled.cache_dir()),
                     reason="no compiled build matches the source (python -m protocol.compiled)")
 @pytest.mark.parametrize(("scenario", "overrides"), [
     ("delay-jump", ()),
@@ -87,11 +88,11 @@ def test_an_incomplete_build_is_not_loaded(tmp_path: Path) -> None:
             module.rsplit(".", 1)[-1] + compiled.EXTENSION)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(b"")
-    assert compiled._built_files(tmp_path) == {}, "not marked complete"
+    assert compiled.built_files(tmp_path) == {}, "not marked complete"
     (tmp_path / "complete").write_text("key\n")
-    assert set(compiled._built_files(tmp_path)) == set(compiled.MODULES)
+    assert set(compiled.built_files(tmp_path)) == set(compiled.MODULES)
     path.unlink()
-    assert compiled._built_files(tmp_path) == {}, "a module missing"
+    assert compiled.built_files(tmp_path) == {}, "a module missing"
 
 
 def test_the_environment_keeps_the_pure_modules() -> None:
@@ -100,3 +101,64 @@ def test_the_environment_keeps_the_pure_modules() -> None:
                           env={**os.environ, compiled.PURE_ENV: "1"}, check=True)
     mode, where = (part.strip() for part in done.stdout.split("|"))
     assert mode.startswith("pure") and where.endswith("sil.py"), done.stdout
+
+
+def _checked_build() -> Path | None:
+    target = compiled.cache_dir()
+    return target if compiled.built_files(target) else None
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(_checked_build() is None,
+                    reason="no compiled build matches the source (python -m protocol.compiled)")
+def test_a_wrong_module_is_refused_and_the_pure_modules_say_why(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+        ) -> None:
+    """A build whose emulator.plant is another module's code: the self-check refuses it, the
+    cache keeps no build, the reason is recorded and install() runs pure and says why."""
+    good = _checked_build()
+    assert good is not None
+
+    def wrong_build(out: Path, temp: Path) -> None:
+        shutil.copytree(good, out)
+        (out / compiled.COMPLETE).unlink()
+        plant = out / "emulator" / f"plant{compiled.EXTENSION}"
+        shutil.copyfile(out / "emulator" / f"drive{compiled.EXTENSION}", plant)
+
+    monkeypatch.setattr(compiled, "CACHE", tmp_path / "cache")
+    monkeypatch.setattr(compiled_build, "_compile", wrong_build)
+    assert compiled.main([]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("compiled modules refused: "), err
+    assert err[0].endswith("; running pure Python") and "plant" in err[0], err
+    assert not compiled.built_files(compiled.cache_dir()), "nothing accepted into the cache"
+    why = compiled.refusal()
+    assert why is not None and why in err[0]
+    monkeypatch.setattr(compiled, "_state", {})
+    assert compiled.install() == f"pure (compiled modules refused: {why})"
+    assert compiled.main(["--check"]) == 1, "the refused build is not in force"
+
+
+def test_the_check_names_the_first_differing_column_and_tick(tmp_path: Path) -> None:
+    """One flipped bit in one column of the compiled run is found, by column and tick."""
+    column = np.linspace(0.0, 1.0, 50)
+    np.savez(tmp_path / "pure.npz", _mode=np.array("pure"), _logs=np.array("{}"),
+             theta_m_rad=column, r_rad=column)
+    flipped = column.copy()
+    flipped.view(np.uint64)[17] ^= 1
+    np.savez(tmp_path / "fast.npz", _mode=np.array("compiled"), _logs=np.array("{}"),
+             theta_m_rad=column, r_rad=flipped)
+    why = compiled_build.compare(tmp_path / "fast.npz", tmp_path / "pure.npz")
+    assert why is not None and why.startswith("column r_rad differs first at tick 17"), why
+    np.savez(tmp_path / "same.npz", _mode=np.array("compiled"), _logs=np.array("{}"),
+             theta_m_rad=column, r_rad=column)
+    assert compiled_build.compare(tmp_path / "same.npz", tmp_path / "pure.npz") is None
+
+
+def test_the_key_covers_the_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Another mypy is another build: its version file is part of the key."""
+    before = compiled.source_key()
+    real = compiled._version_stamp
+    monkeypatch.setattr(compiled, "_version_stamp", lambda package, file: (
+        b"__version__ = '0.0'" if package == "mypy" else real(package, file)))
+    assert compiled.source_key() != before
