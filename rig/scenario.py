@@ -55,8 +55,9 @@ METRICS = {  # the figures an expectation may bound (rig.runs.metrics computes t
     "events.move_settling_s_max": Metric("s", "largest settling time of the first move after "
                                          "each payload, delay or return_delay change"),
     "events.ripple_growth_max": Metric("ratio", "largest growth of the tip ripple between such "
-                                       "a change and the next move (late / early peak-to-peak; "
-                                       "<= 1: not growing)"),
+                                       "a change and the next move (late / early rms, each at "
+                                       "least the rest floor of rig.runs.metrics; <= 1: not "
+                                       "growing)"),
     "moves.steady_state_error_rad_max": Metric("rad", "largest |mean tip error| over 1 s, "
                                                "10 s after a move"),
     "moves.final_ripple_rad_max": Metric("rad", "largest tip peak-to-peak over the last 2 s of "

@@ -22,6 +22,9 @@ from rig.scenario import Scenario
 
 STEADY_AFTER_S = 10.0
 STEADY_WINDOW_S = 1.0
+RIPPLE_FLOOR_RAD = 0.002
+"""rms tip ripple at rest that is no oscillation: gauge noise through D^alpha and stick-slip
+leave 4-7 mrad peak-to-peak (about 1-2 mrad rms) whatever the tuning."""
 COMPLETE_SLACK_S = 0.5  # a move whose window ends this much after the recorded trace is complete
 CHANGES = ("payload", "delay", "return_delay")
 """Plant and link changes the controller must identify again."""
@@ -57,8 +60,11 @@ def move_windows(scenario: Scenario, n: int) -> list[tuple[int, int, float, floa
 
 def ripple_growth(trace: dict[str, np.ndarray], events: list[dict], moves: list[dict]
                   ) -> list[float | None]:
-    """Per plant/link event: tip peak-to-peak over the last 1 s before the next move divided by
-    that over the 1 s starting 0.5 s after the event (> 1: the oscillation grows)."""
+    """Per plant/link event: the tip's rms ripple about its mean over the last 1 s before the
+    next move divided by that over the 1 s starting 0.5 s after the event, each counted as at
+    least RIPPLE_FLOOR_RAD (> 1: an oscillation grows beyond the rest floor). Not a ratio of
+    peak-to-peaks: two windows of rest jitter then differ by chance, and one stall's bump sets
+    a peak; two rms values at the floor give 1."""
     t, tip = trace["t_s"], trace["theta_t_rad"]
     out = []
     for ev in (e for e in events if e["kind"] in CHANGES and t.size):
@@ -66,11 +72,15 @@ def ripple_growth(trace: dict[str, np.ndarray], events: list[dict], moves: list[
         end = later[0] if later else float(t[-1])
         early = tip[(t >= ev["at_s"] + 0.5) & (t < ev["at_s"] + 1.5)]
         late = tip[(t >= end - 1.0) & (t < end)]
-        if end - ev["at_s"] < 3.0 or early.size == 0 or late.size == 0 or np.ptp(early) == 0:
+        if end - ev["at_s"] < 3.0 or early.size == 0 or late.size == 0:
             out.append(None)
         else:
-            out.append(float(np.ptp(late) / np.ptp(early)))
+            out.append(_floored_rms(late) / _floored_rms(early))
     return out
+
+
+def _floored_rms(x: np.ndarray) -> float:
+    return max(float(np.sqrt(np.mean((x - x.mean()) ** 2))), RIPPLE_FLOOR_RAD)
 
 
 def motion_onset(theta_m: np.ndarray, first: int, end: int, threshold_rad: float,

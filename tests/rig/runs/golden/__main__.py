@@ -1,5 +1,5 @@
-"""Regenerate the stored SIL metrics the scenario tests compare with (``python -m
-tests.rig.runs.golden``).
+"""Regenerate the reference SIL metrics the scenario tests compare with, within tolerances
+(``python -m tests.rig.runs.golden``).
 
 Only after a change meant to change the SIL's behaviour (say which in the commit message)."""
 
