@@ -13,7 +13,7 @@ LOCKED := --generate-hashes --allow-unsafe --strip-extras --all-build-deps --no-
 $(STAMP): pyproject.toml $(LOCK)
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --require-hashes --no-deps -r $(LOCK)
-	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	PYTHONWARNINGS=ignore $(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	$(PY) -m pip check
 	touch $(STAMP)
 
@@ -34,19 +34,24 @@ setup: $(STAMP) compiled
 run: $(STAMP) compiled
 	$(HIL) run paper-nominal
 
-## the whole test suite (what CI runs), the HIL regression scenarios included (~15 min on 2 cores)
+## the whole test suite (what CI runs): ruff, the tests that do not measure real time on both
+## cores (pytest-xdist), then the real-time and HIL regression tests with the machine to
+## themselves; -rR names every rerun
+PARALLEL := -m "not hil and not realtime" -n 2
 test: $(STAMP) compiled
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -rR $(PARALLEL)
+	$(PY) -m pytest -q -rR -m "hil or realtime"
 
-## everything but the HIL regression scenarios (~7 min)
+## everything but the HIL regression scenarios
 test-fast: $(STAMP) compiled
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q -m "not hil"
+	$(PY) -m pytest -q -rR $(PARALLEL)
+	$(PY) -m pytest -q -rR -m "realtime and not hil"
 
-## the HIL regression suite alone: every scenario over the real bus and link in real time (~8 min)
+## the HIL regression suite alone: every scenario over the real bus and link in real time
 test-hil: $(STAMP) compiled
-	$(PY) -m pytest -q -m hil
+	$(PY) -m pytest -q -rR -m hil
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

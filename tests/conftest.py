@@ -21,7 +21,9 @@ from tests.nodes import Nodes
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO.parent / "shared" / "data"  # the reference traces beside the clone, with their truths
-_ports = itertools.count(41000 + (os.getpid() % 400) * 20)
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)  # pytest -n: gw0, gw1, ...
+_ports = itertools.count(41000 + (_WORKER % 6) * 4000 + (os.getpid() % 100) * 20)
+"""Up to six xdist workers have 4000 ports each; two sessions on one host differ by pid."""
 
 
 @pytest.fixture

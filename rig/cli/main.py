@@ -8,34 +8,22 @@ otherwise: 0 success, 1 a run whose expectations failed, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 
 from protocol.errors import HilError
-from rig.cli import (
-    bench,
-    console,
-    controller,
-    design,
-    emulator,
-    fault,
-    gateway,
-    identify,
-    init,
-    keys,
-    replay,
-    run,
-    service,
-    sim,
-    sweep,
-)
 from rig.process import die_with_parent
 
-SUBCOMMANDS = (init, run, sim, sweep, replay, service, emulator, gateway, controller, console,
-               fault, identify, design, bench, keys)
+SUBCOMMANDS = ("init", "run", "sim", "sweep", "replay", "rig", "emulator", "gateway",
+               "controller", "console", "fault", "identify", "design", "bench", "keys")
+"""The subcommands in --help order; each is the module rig.cli.<name> (``rig``: service)."""
+MODULE = {"rig": "service"}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``hil`` parser with every subcommand, or with ``only`` that one: a command loads the
+    modules of its own subcommand, not those of all fifteen (the bus, Zenoh, plotting)."""
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--config", default=None, metavar="FILE",
                         help="configuration file (default ./hil.toml, else the bundled one)")
@@ -44,9 +32,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil", description="flexhil CAN HIL rig emulator")
     parser.add_argument("--version", action=_Version, help="print the version and exit")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in SUBCOMMANDS:
+    for name in SUBCOMMANDS if only is None else (only,):
+        module = importlib.import_module(f"rig.cli.{MODULE.get(name, name)}")
         module.register(subparsers, common)
     return parser
+
+
+def _command(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line, if it is the first word (else None: the whole
+    parser, for --help, --version and errors)."""
+    first = next((arg for arg in argv if not arg.startswith("-")), None)
+    return first if first in SUBCOMMANDS and argv and argv[0] == first else None
 
 
 class _Version(argparse.Action):
@@ -65,8 +61,8 @@ class _Version(argparse.Action):
 
 def main(argv: Sequence[str] | None = None) -> int:
     die_with_parent()
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(_command(words)).parse_args(words)
     try:
         return int(args.func(args) or 0)
     except HilError as err:

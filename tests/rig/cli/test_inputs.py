@@ -3,7 +3,6 @@ starts nothing (the rows of the trustworthy-runs issue, as a user typed them).""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 
@@ -11,9 +10,14 @@ import pytest
 
 from tests.conftest import REPO
 
+WITHOUT = ("import sys; sys.modules[sys.argv.pop(1)] = None  # as if not installed\n"
+           "from rig.cli.main import main; sys.exit(main(sys.argv[1:]))")
 
-def hil(*args: str, cwd=REPO) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rig.cli.main", *args], cwd=cwd,
+
+def hil(*args: str, cwd=REPO, without: str | None = None) -> subprocess.CompletedProcess:
+    """``hil ARGS`` in a child process; ``without``: a package it cannot import."""
+    command = ["-m", "rig.cli.main"] if without is None else ["-c", WITHOUT, without]
+    return subprocess.run([sys.executable, *command, *args], cwd=cwd,
                           capture_output=True, text=True, timeout=60)
 
 
@@ -36,17 +40,18 @@ def test_a_payload_that_is_no_finite_number_is_refused_before_anything_starts(va
 @pytest.mark.parametrize("name, hint", [("x.xyz", "unknown format; use one of .log"),
                                         ("x.mf4", "asammdf")])
 def test_an_unsupported_bus_log_is_one_line(name, hint, tmp_path):
-    line = one_line_error(hil("gateway", "--duration", "1", "--bus-log", str(tmp_path / name)))
+    line = one_line_error(hil("gateway", "--duration", "1", "--bus-log", str(tmp_path / name),
+                              without="asammdf"))
     assert hint in line, line
 
 
 @pytest.mark.parametrize("name, hint", [
     ("bus.xyz", "error: --bus-log bus.xyz: unknown format; use one of .log, .asc, .blf"),
-    pytest.param("bus.mf4", "error: --bus-log bus.mf4: .mf4 needs the optional asammdf package",
-                 marks=pytest.mark.skipif(importlib.util.find_spec("asammdf") is not None,
-                                          reason="asammdf installed: .mf4 is accepted"))])
+    ("bus.mf4", "error: --bus-log bus.mf4: .mf4 needs the optional asammdf package")])
 def test_hil_run_refuses_a_bus_log_format_before_anything_starts(name, hint, tmp_path):
-    line = one_line_error(hil("run", "paper-nominal", "--runs", str(tmp_path), "--bus-log", name))
+    """Without asammdf (a library install without the mf4 extra), .mf4 is refused too."""
+    line = one_line_error(hil("run", "paper-nominal", "--runs", str(tmp_path), "--bus-log", name,
+                              without="asammdf"))
     assert line.startswith(hint), line
     assert not list(tmp_path.iterdir()), "no run folder: nothing was run"
 
