@@ -1,9 +1,9 @@
-"""Estimator 2 (MATH.md §4): exact ODE data, restart, printed filter (19), traces, cost."""
+"""Estimator 2 (MATH.md §4): exact ODE data, restart, printed filter (19), traces. What an update
+costs is benchmarks/estimator_costs.py's (a wall-clock figure, not a test's)."""
 
 import csv
 import json
 import math
-import time
 
 import numpy as np
 import pytest
@@ -155,17 +155,3 @@ def test_reference_trace_started_at_onset(name: str) -> None:
     assert 0.45 <= after_onset <= 0.70  # MATH §8: 0.486 s noise-free, 0.55–0.68 s with noise
     assert abs(sent.state.value / truth["omega"] - 1) < 2e-3
     assert abs(e.k / truth["k"] - 1) < 5e-3
-
-
-def test_update_cost_is_a_few_microseconds() -> None:
-    ts = 0.002
-    _t, th, ga = exact_data(ts)
-    th, ga = th.tolist(), ga.tolist()
-    est = FrequencyEstimator(ts, COND_MAX)
-    batch_means = []
-    for b in range(5):
-        start = time.perf_counter()
-        for i in range(b * 300, b * 300 + 300):
-            est.update(th[i], ga[i])
-        batch_means.append((time.perf_counter() - start) / 300)
-    assert min(batch_means) < 20e-6

@@ -52,18 +52,27 @@ def test_scenario_over_bus_and_link(name, hil_rig, hil_config):
     assert hil["bus"]["lost_frames"] == 0 or name in ("link-loss", "controller-restart")
     if any(e.kind == "controller_restart" for e in scenario.load(name).events):
         return  # a process kill has no SIL counterpart
-    sil = json.loads((GOLDEN / f"{name}.json").read_text())  # its SIL run, as it is today
-    for est, tol in (("omega", AGREE_OMEGA_PCT), ("tau", AGREE_TAU_PCT)):
-        if sil["estimates"][est] and hil["estimates"][est]:
-            a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]
-            assert abs(b / a - 1) * 100 <= tol, (est, a, b)
-    s_sil = sil["summary"]["moves.settling_excess_s_max"]
-    s_hil = hil["summary"]["moves.settling_excess_s_max"]
-    if s_sil is not None and s_hil is not None:
-        assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), \
-            (s_sil, s_hil)
+    check_agreement(json.loads((GOLDEN / f"{name}.json").read_text()), hil)  # SIL as it is today
     if name == REPLAYED:
         check_replay(run.folder)
+
+
+def check_agreement(sil: dict, hil: dict) -> None:
+    """The HIL run's metrics agree with the SIL run's: it locks ω and τ wherever SIL does, to
+    the same first values within AGREE_*_PCT, and settles within the settling tolerances (a
+    settling figure on one side only, e.g. no move made with an identified model, disagrees)."""
+    for est, tol in (("omega", AGREE_OMEGA_PCT), ("tau", AGREE_TAU_PCT)):
+        if not sil["estimates"][est]:
+            continue  # SIL does not lock it: nothing to agree on
+        assert hil["estimates"][est], f"SIL locks {est}, the HIL run never did"
+        a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]
+        assert abs(b / a - 1) * 100 <= tol, (est, a, b)
+    s_sil = sil["summary"]["moves.settling_excess_s_max"]
+    s_hil = hil["summary"]["moves.settling_excess_s_max"]
+    assert (s_sil is None) == (s_hil is None), (s_sil, s_hil)
+    if s_sil is not None:
+        assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), \
+            (s_sil, s_hil)
 
 
 def check_replay(folder: Path) -> None:

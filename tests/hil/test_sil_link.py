@@ -49,6 +49,12 @@ def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
     ticks = trace.read(run.folder / "trace.csv")
     first_tick = int(ticks["tick"][0]) - round(float(ticks["t_s"][0]) / TS_S)
     scen = hil_config.scenario("paper-nominal", (*LINK_SETS, f"sil.first_tick={first_tick}"))
+    # the run went through: every process to the end, every move scored (a run cut short has
+    # figures of the moves it made, which could agree with SIL's); paper-nominal's expectations
+    # are for the nominal link and not met on this one, in SIL either, so not asserted here
+    print("HIL expectations not met on this link:", run.failed())
+    assert not hil["cut_short"], hil.get("reason")
+    assert len(hil["moves"]) == len(scen.moves), hil.get("incomplete_moves")
     result = simulate(scen.config(hil_config.cfg), scen)
     sil = evaluate_sil(result, scen, mode="hil")
     gateway = json.loads((run.folder / "gateway.json").read_text())

@@ -143,9 +143,11 @@ DELAY_SEEDS = range(1, 7)
 
 def rest_relock(run: Run, error_tick: int) -> tuple[list[dict], list[dict]]:
     """τ locks and provisional τ* between the error trigger and the next move (at 25 s)."""
-    locks = [e for e in run.core.lock_events
-             if e["kind"] == "tau" and error_tick < e["tick"] < run.tick(25.0)]
-    return locks, run.core.supervisor.provisional_events
+    def at_rest(e: dict) -> bool:
+        return error_tick < e["tick"] < run.tick(25.0)
+
+    locks = [e for e in run.core.lock_events if e["kind"] == "tau" and at_rest(e)]
+    return locks, [e for e in run.core.supervisor.provisional_events if at_rest(e)]
 
 
 @pytest.mark.parametrize("seed", DELAY_SEEDS)
@@ -155,14 +157,18 @@ def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked(seed
     stored-sample fit gives a τ lock, or a provisional τ* (Kd × 0.5, not a lock), or neither:
     the motor's stick-slip at rest decides (test_delay_jump_at_rest_is_mostly_found_at_rest);
     whatever it gives is right, or a provisional τ* is replaced by a right τ lock at rest within
-    1 s (seed 3: 0.904 s for 0.54 s, then the lock 0.563 s)."""
+    1 s. Relocked: τ locks again after the error, at rest or in the next move at the latest,
+    and every τ lock from then on has the new round trip."""
     run = cached_run(variant(DELAY_MID_REST, gauge__seed=seed))
     show(f"delay 0.46 -> 0.56 s at 20 s (mid-rest), gauge seed {seed}", run)
     errors = [e for e in run.core.restart_events if e["reason"] == "error"]
     assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < 23.0  # at rest (2.1–2.9 s after)
-    locks, prov = rest_relock(run, errors[0]["tick"])
-    for lock in locks:
-        assert lock["value"] == pytest.approx(0.562, rel=1e-2)
+    relocks = [e for e in run.core.lock_events
+               if e["kind"] == "tau" and e["tick"] > errors[0]["tick"]]
+    assert relocks, "τ never locked again after the jump"
+    assert relocks[0]["tick"] < run.tick(DELAY_MID_REST.moves[3].at_s), "not by the next move"
+    assert [lk["value"] for lk in relocks] == pytest.approx([0.562] * len(relocks), rel=1e-2)
+    locks, prov = rest_relock(run, errors[0]["tick"])  # the at-rest ones among them, if any
     if prov:
         assert len(prov) == 1 and prov[0]["applied"]
         assert 0.0 < (prov[0]["tick"] - errors[0]["tick"]) * TS <= 1.5
@@ -182,7 +188,8 @@ def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked(seed
 
 def test_delay_jump_at_rest_is_mostly_found_at_rest() -> None:
     """Over the seeds above, a τ lock or a provisional τ* comes at rest in at least four of six
-    (five of six measured; with seed 1 neither does, and its next move overshoots 58 %)."""
+    (six of six measured, seed 3 a provisional τ* then a lock; an earlier build found neither
+    with seed 1, whose next move then overshot 58 %)."""
     found = []
     for seed in DELAY_SEEDS:
         run = cached_run(variant(DELAY_MID_REST, gauge__seed=seed))

@@ -60,11 +60,20 @@ def test_a_factory_that_does_not_load_is_one_line(tmp_path):
 
 
 def _judged_as_non_identifying(result) -> None:
+    """The expectation on identification is skipped, saying why; each tip expectation is judged
+    on the one move the controller made (a skipped expectation holds too: passed alone does
+    not tell them apart)."""
     assert result.passed, result.failed()
-    by_metric = {x["metric"]: x for x in result.body["expectations"]}
-    assert by_metric["omega.lock_error_pct"].get("skipped") == NO_IDENTIFICATION
-    assert by_metric["moves.overshoot_pct_max"]["value"] is not None
     assert result.body["identifies"] is False
+    (move,) = result.body["moves"]
+    judged = {x["metric"]: x["value"] for x in result.body["expectations"] if not x.get("skipped")}
+    assert judged == pytest.approx({
+        "moves.overshoot_pct_max": move["overshoot_pct"],
+        "moves.settling_excess_s_max": move["settling_5pct_s"] - move["tau_truth_s"],
+        "moves.steady_state_error_rad_max": abs(move["steady_state_error_rad"])}), judged
+    skipped = [x for x in result.body["expectations"] if x.get("skipped")]
+    assert [(x["metric"], x["skipped"]) for x in skipped] == [
+        ("omega.lock_error_pct", NO_IDENTIFICATION)]
 
 
 def test_a_python_controller_in_sil(hil_sil):

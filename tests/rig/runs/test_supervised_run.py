@@ -1,7 +1,8 @@
 """``hil run`` supervises its processes (rig.runs.orchestrator): one that dies ends the run at
 once, named, with the run folder still written and exit 3; killing ``hil run`` itself leaves
 nothing running. Real processes on the test's own port and endpoint; the figures (how long after
-the kill the run noticed and ended) are printed for the closing note, not bounded."""
+the kill the run noticed and ended) are printed for the closing note, not bounded, except that a
+start-up failure is told before the start-up wait could have run out (a ``realtime`` test)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ import pytest
 import zenoh
 
 from protocol.sessions import session_config, wait_alive
-from tests.conftest import REPO
+from rig.runs.orchestrator import START_TIMEOUT_S
+from tests.conftest import REPO, realtime
 from tests.nodes import RIG, endpoint_of
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
@@ -226,9 +228,14 @@ def test_an_interrupted_run_keeps_its_results(sig, port, tmp_path):
     assert abs(np.nanmax(played) - 0.3) < 1e-9, "the file's own move was played"
 
 
+@realtime("told within START_TIMEOUT_S (30 s) of the start: a host so loaded that starting "
+          "hil run and its gateway takes as long")
 def test_a_start_up_failure_is_told_at_once_with_the_child_s_own_error(port, tmp_path):
     """The link endpoint's port is taken: the gateway says so and exits; hil run reports that
-    line as soon as it exits (it used to wait 30 s, then print a traceback)."""
+    line as soon as it exits (it used to wait START_TIMEOUT_S, 30 s, then print a traceback).
+    The old wait only began once the gateway was started, so a run that waits for it cannot
+    end within START_TIMEOUT_S of its own start; one that does not ends after the start-up of
+    its processes (~2-10 s here)."""
     import socket
 
     host, busy = endpoint_of(port).removeprefix("tcp/").split(":")
@@ -240,6 +247,7 @@ def test_a_start_up_failure_is_told_at_once_with_the_child_s_own_error(port, tmp
         _, err = run.communicate(timeout=60)
         told_s = time.monotonic() - start
     print(err, f"told after {told_s:.1f} s")
+    assert told_s < START_TIMEOUT_S, f"told after {told_s:.1f} s: the start-up wait ran out"
     assert run.returncode == 3 and "Traceback" not in err
     assert "hil run: the gateway ended with exit status 1" in err
     assert "error: gateway: cannot listen on" in err and "Address already in use" in err

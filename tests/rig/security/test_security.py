@@ -317,6 +317,10 @@ def test_a_failed_tls_connection_says_why(port, tmp_path, keys):
                                        f"connect_key_file={other / 'console-key.pem'}"))
         assert "the gateway refused this client's certificate" in said, said
         assert "its CA did not sign this client's certificate" in said, said
-        assert client_session(client(port, "mtls", keys), "console").close() is None
+        session = client_session(client(port, "mtls", keys), "console")  # the right one
+        try:
+            assert wait_alive(session, KEYS.alive("gateway"), 10), "it reaches the gateway"
+        finally:
+            session.close()
     finally:
         stop(gateway)

@@ -38,9 +38,12 @@ def _run(sweep: Sweep, folder: Path, workers: int = 2, scheduler: str | None = N
         return run(sweep, folder, engine, 0.01, lambda done, total: None, lambda: False)
 
 
-def _table(folder: Path) -> list[dict[str, str]]:
+def _table(folder: Path, timing: bool = False) -> list[dict[str, str]]:
+    """The rows of ``folder``'s results.csv as written, the TIMING columns left out unless
+    ``timing``."""
     with (folder / "results.csv").open(newline="") as fh:
-        return [{k: v for k, v in row.items() if k not in TIMING} for row in csv.DictReader(fh)]
+        return [{k: v for k, v in row.items() if timing or k not in TIMING}
+                for row in csv.DictReader(fh)]
 
 
 def test_local_and_dask_cluster_give_the_same_table(tmp_path):
@@ -71,9 +74,20 @@ def test_a_rerun_reuses_finished_cells_and_a_failing_cell_is_recorded(tmp_path):
     assert all("ZeroDivisionError: the controller under test divided by zero" in r["error"]
                for r in failed)
     assert all(not r["error"] for r in out.rows if r["controller.factory"] != RAISING)
+    first = _table(tmp_path / "python", timing=True)
     again = _run(python, tmp_path / "python")
     assert (again.reused, again.ran) == (2, 2), "finished cells reused, failed ones rerun"
-    assert _table(tmp_path / "python")[0] == _table(tmp_path / "python")[0]
+    rerun = _table(tmp_path / "python", timing=True)
+    assert [r["cell_id"] for r in rerun] == [r["cell_id"] for r in first], "same cells, in order"
+    # SIL is deterministic: a finished cell run again gives the same figures, but not the same
+    # worker (a new pool) nor wall time, so those tell a reused row from a recomputed one
+    assert [r for r in rerun if not r["error"]] == [r for r in first if not r["error"]], \
+        "a reused row is written back as it was, its worker and wall time included"
+    for before, now in zip(first, rerun, strict=True):
+        if before["error"]:
+            assert now["error"] == before["error"], "the failed cell is recorded again"
+            assert (now["worker"], now["wall_s"]) != (before["worker"], before["wall_s"]), \
+                "the failed cell ran again"
 
 
 def _hil(*args: str, cwd: Path) -> subprocess.CompletedProcess:
