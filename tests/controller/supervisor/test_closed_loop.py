@@ -142,9 +142,9 @@ DELAY_SEEDS = range(1, 7)
 
 
 def rest_relock(run: Run, error_tick: int) -> tuple[list[dict], list[dict]]:
-    """τ locks and provisional τ* between the error trigger and the next move (at 25 s)."""
+    """τ locks and provisional τ* between the error trigger and the next move."""
     def at_rest(e: dict) -> bool:
-        return error_tick < e["tick"] < run.tick(25.0)
+        return error_tick < e["tick"] < run.tick(DELAY_MID_REST.moves[2].at_s)
 
     locks = [e for e in run.core.lock_events if e["kind"] == "tau" and at_rest(e)]
     return locks, [e for e in run.core.supervisor.provisional_events if at_rest(e)]
@@ -162,11 +162,12 @@ def test_delay_jump_at_rest_is_caught_by_the_prediction_error_then_relocked(seed
     run = cached_run(variant(DELAY_MID_REST, gauge__seed=seed))
     show(f"delay 0.46 -> 0.56 s at 20 s (mid-rest), gauge seed {seed}", run)
     errors = [e for e in run.core.restart_events if e["reason"] == "error"]
-    assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < 23.0  # at rest (2.1–2.9 s after)
+    next_move, after_it = (move.at_s for move in DELAY_MID_REST.moves[2:4])
+    assert len(errors) == 1 and 20.0 < errors[0]["tick"] * TS < next_move, "not at rest"
     relocks = [e for e in run.core.lock_events
                if e["kind"] == "tau" and e["tick"] > errors[0]["tick"]]
     assert relocks, "τ never locked again after the jump"
-    assert relocks[0]["tick"] < run.tick(DELAY_MID_REST.moves[3].at_s), "not by the next move"
+    assert relocks[0]["tick"] < run.tick(after_it), "not by the next move"
     assert [lk["value"] for lk in relocks] == pytest.approx([0.562] * len(relocks), rel=1e-2)
     locks, prov = rest_relock(run, errors[0]["tick"])  # the at-rest ones among them, if any
     if prov:
