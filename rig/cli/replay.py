@@ -3,7 +3,9 @@ its set points diffed against the run's DRIVE_CMDs (rig.runs.replay; DESIGN §6)
 
 Exit 0: every set point within ``--tolerance``; 1: one is not (the first divergent tick, the
 largest difference and a plot of both series are given); 2: bad input (not a HIL run folder, a
-missing file, a bad ``--set``).
+missing file, a bad ``--set``); INCOMPLETE (3): the replay raised, its traceback is in the
+folder's ``logs/replay.log`` and one line on stderr names it (rig.runs.guard). The folder's
+``metrics.json`` is the HIL run's and stays as it was.
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ import numpy as np
 
 from protocol.errors import InputError
 from protocol.timing import TS_S
+from rig.cli.summary import INCOMPLETE
+from rig.records import logs
+from rig.runs.guard import catching
 
 DEFAULT_TOLERANCE_RAD = 1e-9
 PLOT_NAME = "replay.png"
@@ -39,8 +44,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rig.runs.replay import replay
-    from rig.runs.replay_plot import FORMATS, plot_replay
+    from rig.runs.replay_plot import FORMATS
 
     if not (math.isfinite(args.tolerance) and args.tolerance >= 0):
         raise InputError(f"--tolerance {args.tolerance:g}: must be a finite number >= 0 [rad]")
@@ -50,6 +54,18 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--plot {plot}: unknown format; use one of {', '.join(FORMATS)}")
     if args.plot and not plot.absolute().parent.is_dir():
         raise InputError(f"--plot {plot}: no such folder {plot.absolute().parent}")
+    with catching("replay", lambda: folder.resolve() / logs.REPLAY_LOG) as caught:
+        return _replay(args, folder, plot)
+    assert caught.failure is not None
+    print(caught.failure.line(), file=sys.stderr, flush=True)
+    return INCOMPLETE
+
+
+def _replay(args: argparse.Namespace, folder: Path, plot: Path) -> int:
+    """Replay ``folder``, print how its set points compare, plot a divergence; the exit code."""
+    from rig.runs.replay import replay
+    from rig.runs.replay_plot import plot_replay
+
     start = time.perf_counter()
     out = replay(folder, args.overrides)
     wall_s = time.perf_counter() - start

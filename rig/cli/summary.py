@@ -9,7 +9,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,11 +18,14 @@ from rich.table import Table
 
 from protocol.errors import InputError
 from protocol.frames import choice_names
+from rig.records import html
+from rig.runs.guard import RunRecord, told
 from rig.runs.metrics import verdict_mark
 
 INCOMPLETE = 3
 """Exit status of ``hil run`` and ``hil sim`` for a run cut short (DESIGN §5): a process died,
-Ctrl-C or SIGTERM; 0 every expectation holds, 1 one failed, 2 bad input."""
+Ctrl-C or SIGTERM, or an exception in its simulation or evaluation (rig.runs.guard); 0 every
+expectation holds, 1 one failed, 2 bad input."""
 _STATES = choice_names("DRIVE_STATUS", "State")
 _FAULTS = choice_names("DRIVE_STATUS", "FaultCode")
 
@@ -57,7 +60,17 @@ def print_emulator_summary(snap: dict[str, Any]) -> None:
 
 
 def print_run_summary(body: dict[str, Any], folder: Any) -> None:
-    """Expectations and key figures of a run, and where its folder is."""
+    """Expectations and key figures of a run, and where its folder is. A table that raises cuts
+    the run short as its evaluation would (rig.runs.guard); the folder's line is printed anyway."""
+    folder = Path(folder)
+    with RunRecord(body, folder).guard("printing the summary"):
+        _print_table(body)
+    folder = folder.resolve()  # one plain line, never wrapped: a CI log greps it
+    print(f"run folder: {folder}  (report: {folder / html.REPORT})", flush=True)
+
+
+def _print_table(body: dict[str, Any]) -> None:
+    """The verdict and the expectations' table, the real-time factor, the moves not scored."""
     verdict = "INCOMPLETE" if body.get("cut_short") else (
         "PASSED" if body["passed"] else "FAILED")
     table = Table(title=f"{body['scenario']} ({body.get('mode', '')}): {verdict}")
@@ -75,8 +88,6 @@ def print_run_summary(body: dict[str, Any], folder: Any) -> None:
                       f"p99 {timing['controller_step_p99_us']:.1f} µs")
     for move in body.get("incomplete_moves", []):
         console.print(f"move at {move['start_s']:g} s not scored: {move['why']}")
-    folder = Path(folder).resolve()  # one plain line, never wrapped: a CI log greps it
-    print(f"run folder: {folder}  (report: {folder / 'report.html'})", flush=True)
 
 
 def check_junit(path: str | None) -> None:
@@ -104,19 +115,52 @@ def stdout_for_json(on: bool) -> Iterator[None]:
 
 def finish(command: str, body: dict[str, Any], folder: Path, junit: str | None,
            as_json: bool) -> int:
-    """The end of ``hil run`` / ``hil sim``: the JUnit file, the JSON summary, the exit status
-    (0 every expectation holds, 1 one failed, INCOMPLETE the run was cut short)."""
+    """The end of ``hil run`` / ``hil sim``: the JUnit file, the JSON summary, one line on
+    stderr when the run is incomplete, the exit status (:func:`exit_code`). Writing the JUnit
+    file or the summary is guarded as the run's evaluation is (rig.runs.guard)."""
     from rig.runs import junit as junit_xml
 
-    code = INCOMPLETE if body.get("cut_short") else (0 if body["passed"] else 1)
-    if code == INCOMPLETE:
-        print(f"hil {command}: incomplete ({body.get('reason', 'cut short')}); what was "
-              f"recorded is in {folder}", file=sys.stderr)
+    folder = Path(folder)
+    record = RunRecord(body, folder)
     if junit is not None:
-        junit_xml.write(Path(junit), body, Path(folder).resolve())
+        _written(record, "writing the JUnit file",
+                 lambda b: junit_xml.write(Path(junit), b, folder.resolve()))
+    document: list[str] = []
     if as_json:
-        print(json.dumps(run_json(body, folder, code), indent=1), flush=True)
+        _written(record, "writing the --json summary", lambda b: document.append(
+            json.dumps(run_json(b, folder, exit_code(b)), indent=1)))
+    code = exit_code(body)
+    if code == INCOMPLETE:
+        print(incomplete_line(command, body, folder), file=sys.stderr, flush=True)
+    if document:
+        print(document[-1], flush=True)
     return code
+
+
+def exit_code(body: dict[str, Any]) -> int:
+    """0 every expectation holds, 1 one failed, INCOMPLETE the run was cut short (a process
+    died, a signal, an exception)."""
+    return INCOMPLETE if body.get("cut_short") else (0 if body["passed"] else 1)
+
+
+def incomplete_line(command: str, body: dict[str, Any], folder: Path) -> str:
+    """The one line on stderr of a run cut short: the error and its traceback's log, or why it
+    was cut short and where its records are."""
+    if body.get("error"):
+        log = body.get("error_log")
+        return told(body["reason"], Path(folder).resolve() / log if log else None)
+    return (f"hil {command}: incomplete ({body.get('reason', 'cut short')}); what was "
+            f"recorded is in {folder}")
+
+
+def _written(record: RunRecord, stage: str, write: Callable[[dict[str, Any]], object]) -> None:
+    """``write(body)``; when that raises (the error is then the run's), once more without the
+    expectations, so the document still says why the run is incomplete."""
+    with record.guard(stage):
+        write(record.body)
+        return
+    with record.guard(stage):
+        write({**record.body, "expectations": []})
 
 
 def run_json(body: dict[str, Any], folder: Path, code: int) -> dict[str, Any]:
@@ -125,13 +169,16 @@ def run_json(body: dict[str, Any], folder: Path, code: int) -> dict[str, Any]:
     doc = {"passed": bool(body.get("passed")), "cut_short": bool(body.get("cut_short")),
            "reason": body.get("reason"), "exit_code": code, "scenario": body["scenario"],
            "mode": body.get("mode"), "run_folder": str(folder),
-           "report": str(folder / "report.html"),
+           "report": str(folder / html.REPORT),
            "expectations": [{"metric": x["metric"], "op": x["op"], "bound": x["bound"],
                              "value": _finite(x["value"]), "ok": x["ok"],
                              **{k: x[k] for k in ("why", "skipped") if k in x}}
                             for x in body.get("expectations", [])]}
     if body.get("incomplete_moves"):
         doc["incomplete_moves"] = body["incomplete_moves"]
+    if body.get("error"):
+        doc["error"] = body["error"]
+        doc["error_log"] = str(folder / body["error_log"]) if body.get("error_log") else None
     return doc
 
 

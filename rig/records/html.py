@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
+REPORT = "report.html"
+"""A run's (or a sweep's) report, in its folder."""
 STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:auto}"
          "table{border-collapse:collapse;margin:8px 0}"
          "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"

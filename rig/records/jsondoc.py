@@ -12,6 +12,9 @@ from typing import Any
 
 import numpy as np
 
+METRICS = "metrics.json"
+"""A run's figures and verdict (DESIGN §5), in its run folder."""
+
 
 def write(path: Path, body: dict[str, Any]) -> Path:
     path.write_text(json.dumps(_clean(body), indent=1, default=str))

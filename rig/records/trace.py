@@ -17,6 +17,10 @@ import numpy as np
 from rig.records import tickcsv
 
 Trace = dict[str, np.ndarray]
+TRACE = "trace.csv"
+"""A run's trace, in its run folder."""
+COMPARISON_TRACE = "trace-comparison.csv"
+"""The trace of a SIL run's [compare] run, beside it."""
 
 
 def write(path: Path, trace: Trace) -> Path:

@@ -5,6 +5,7 @@ clock, the link and the controller, and the bus figures, read from the processes
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -41,22 +42,35 @@ def evaluate_sil(result: SimResult, scenario: Scenario, mode: str = "sil") -> di
     return _judge(body, scenario, figures, mode)
 
 
-def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunState
-                 ) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
-    """metrics.json body of a HIL run folder (whatever was recorded, even when cut short) and the
-    merged trace (None when nothing was recorded)."""
-    console = jsondoc.read(folder / "console.json")
-    t0 = state.t0_wall
+@dataclass
+class Merged:
+    """A HIL run's records merged on scenario time (rig.runs.merge): the per-tick trace, the
+    scenario's start and end on the rig host's clock [s], and the faults the console had
+    acknowledged."""
+
+    trace: dict[str, np.ndarray]
+    walls: tuple[float, float]
+    acks: list[dict[str, Any]]
+
+
+def hil_base(scenario: Scenario, state: RunState) -> dict[str, Any]:
+    """What a HIL run's metrics.json says whatever its records: the scenario, how it ended."""
     base = {"scenario": scenario.name, "mode": "hil", "description": scenario.description,
             "duration_s": scenario.duration_s, "cut_short": state.cut_short}
     if state.reason:
         base["reason"] = state.reason
-    nothing = {**base, "passed": False, "cut_short": True, "moves": [], "events": [],
-               "estimates": {}, "timing": {}, "bus": {}, "expectations": []}
-    nothing.setdefault("reason", "nothing was recorded")
+    return base
+
+
+def merge_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunState
+              ) -> Merged | None:
+    """The records of the HIL run ``folder`` merged on scenario time (None when nothing was
+    recorded), also when it was cut short."""
+    console = jsondoc.read(folder / "console.json")
+    t0 = state.t0_wall
     truth = tickcsv.read(folder / "truth.csv") if (folder / "truth.csv").exists() else {}
     if t0 is None or len(truth.get("tick", [])) == 0:
-        return nothing, None
+        return None
     start = state.t0_tick if state.t0_tick is not None else merge.t0_tick(truth, t0)
     acks = [e for e in console.get("log", []) if e.get("kind") == "fault"]
     delays = [(_effective_s(a, start, t0), a["fault"], a["value"]) for a in acks
@@ -64,11 +78,24 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     files = [trace for trace, _ in state.controller_files]
     trace = merge.merge(truth, cfg, files, start, scenario.duration_s, delays)
     if len(trace["t_s"]) == 0:
-        return nothing, None
+        return None
     walls = (merge.wall_at(truth, start),
              merge.wall_at(truth, start + scenario.duration_s / TS_S))
     if np.isnan(trace["reference_rad"]).all():  # no controller record (an external one):
         trace["reference_rad"] = np.array([scenario.reference(t) for t in trace["t_s"]])
+    return Merged(trace, walls, acks)
+
+
+def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: RunState,
+                 merged: Merged | None) -> dict[str, Any]:
+    """metrics.json body of a HIL run folder from its ``merged`` records (None: nothing was
+    recorded, the run is cut short)."""
+    base = hil_base(scenario, state)
+    if merged is None:
+        return {**base, "passed": False, "cut_short": True, "moves": [], "events": [],
+                "estimates": {}, "timing": {}, "bus": {}, "expectations": [],
+                "reason": base.get("reason", "nothing was recorded")}
+    trace = merged.trace
     index = {int(k): i for i, k in enumerate(trace["tick"])}
     locks, restarts = ([ev for tr, sm in state.controller_files
                         for ev in merge.controller_events(sm, tr, index, kind)]
@@ -80,16 +107,16 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     controllers = [jsondoc.read(sm) for _, sm in state.controller_files]
     body = {**base, **M.compute(trace, locks, events, scenario, cfg, restarts)}
     body["timing"] = _timing(emulator, gateway, trace)
-    body["bus"] = _bus(folder, state, emulator, controllers, walls, cfg["bus"]["bitrate"])
+    body["bus"] = _bus(folder, state, emulator, controllers, merged.walls, cfg["bus"]["bitrate"])
     body["link"] = gateway.get("release_error", {})
-    body["faults"] = acks
+    body["faults"] = merged.acks
     body["safety"] = {**_envelope_counts(emulator, controllers),
                       "drive_faults": _drive_faults(trace)}
     figures = M.summary(body)
     figures["bus.lost_frames"] = body["bus"].get("lost_frames")
     figures["timing.late_ticks"] = body["timing"].get("late_ticks")
     figures.update(_safety_figures(body["safety"]))
-    return _judge(body, scenario, figures, "hil", complete=not state.cut_short), trace
+    return _judge(body, scenario, figures, "hil", complete=not state.cut_short)
 
 
 def _judge(body: dict[str, Any], scenario: Scenario, figures: dict[str, Any], mode: str,

@@ -3,7 +3,8 @@
 One ``<testcase>`` per expectation of the run's ``metrics.json`` body, named ``<metric> <op>
 <bound>`` in class ``flexhil.<scenario>.<mode>``; a failing one carries a ``<failure>`` with the
 metric, its value and its bound (or why it was not computed). A run cut short adds one testcase
-with an ``<error>`` naming the reason and the moves it left unscored. Written for every outcome.
+with an ``<error>`` naming the reason (and, when an exception cut it, the log of its traceback)
+and the moves it left unscored. Written for every outcome.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
+
+from rig.records.html import REPORT
 
 RUN_CASE = "run completes"
 """Name of the testcase that stands for the run itself (an error when it was cut short)."""
@@ -29,7 +32,7 @@ def document(body: dict[str, Any], folder: Path) -> ET.Element:
     classname = f"flexhil.{body['scenario']}.{body.get('mode', '')}"
     cases = [_expectation(x, classname) for x in body.get("expectations", [])]
     if body.get("cut_short"):
-        cases.append(_cut_short(body, classname))
+        cases.append(_cut_short(body, classname, folder))
     failures = sum(c.find("failure") is not None for c in cases)
     errors = sum(c.find("error") is not None for c in cases)
     skipped = sum(c.find("skipped") is not None for c in cases)
@@ -38,7 +41,7 @@ def document(body: dict[str, Any], folder: Path) -> ET.Element:
     root = ET.Element("testsuites", {"name": "flexhil", **counts})
     suite = ET.SubElement(root, "testsuite", {"name": classname, **counts})
     props = ET.SubElement(suite, "properties")
-    for name, value in (("run_folder", folder), ("report", folder / "report.html")):
+    for name, value in (("run_folder", folder), ("report", folder / REPORT)):
         ET.SubElement(props, "property", {"name": name, "value": str(value)})
     suite.extend(cases)
     unscored = _unscored(body)
@@ -70,12 +73,13 @@ def _expectation(x: dict[str, Any], classname: str) -> ET.Element:
     return case
 
 
-def _cut_short(body: dict[str, Any], classname: str) -> ET.Element:
+def _cut_short(body: dict[str, Any], classname: str, folder: Path) -> ET.Element:
     case = ET.Element("testcase", {"classname": classname, "name": RUN_CASE})
     reason = body.get("reason") or "cut short"
     error = ET.SubElement(case, "error", {"message": f"run cut short: {reason}",
                                           "type": "RunIncomplete"})
-    error.text = "\n".join(filter(None, [f"run cut short: {reason}", _unscored(body)]))
+    log = f"traceback in {folder / body['error_log']}" if body.get("error_log") else ""
+    error.text = "\n".join(filter(None, [f"run cut short: {reason}", log, _unscored(body)]))
     return case
 
 

@@ -31,6 +31,7 @@ from protocol.link import LinkKeys
 from protocol.sessions import client_session, wait_alive
 from rig.process import PARENT_ENV
 from rig.records.buslog import BUS_LOG
+from rig.records.logs import LOGS
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
@@ -112,7 +113,7 @@ class Orchestrator:
         self.keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
         self._seen: dict[str, tuple[float, float]] = {}  # name -> (last token put, last delete)
         self._console: Child | None = None  # started beside the controller, waiting for it
-        (folder / "logs").mkdir(exist_ok=True)
+        (folder / LOGS).mkdir(exist_ok=True)
 
     def stop(self, reason: str = "interrupted") -> None:
         """Cut the run short (safe from a signal handler)."""
@@ -155,7 +156,7 @@ class Orchestrator:
 
     def _spawn(self, name: str, *extra: str) -> Child:
         cmd = [sys.executable, "-m", "rig.cli.main", name, *self.base_args, *extra]
-        log = self.folder / "logs" / f"{name}.log"
+        log = self.folder / LOGS / f"{name}.log"
         with log.open("a") as out:  # the child keeps its own copy of the descriptor
             popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
                                      env={**os.environ, PARENT_ENV: str(os.getpid())})

@@ -16,18 +16,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rig.records import jsondoc  # noqa: E402
+from rig.records import jsondoc, logs  # noqa: E402
+from rig.records import trace as tracefile  # noqa: E402
 from rig.records.buslog import BUS_LOG  # noqa: E402
+from rig.records.html import REPORT, write_page  # noqa: E402
 from rig.records.html import e as _e  # noqa: E402
 from rig.records.html import figure as _figure  # noqa: E402
 from rig.records.html import href as _href  # noqa: E402
 from rig.records.html import table as _table  # noqa: E402
-from rig.records.html import write_page  # noqa: E402
 from rig.runs.metrics import CHANGES, verdict_mark  # noqa: E402
 
 Trace = dict[str, np.ndarray]
-FOLDER_FILES = ("trace.csv", "trace-comparison.csv", "metrics.json", "run.json", "config.toml",
-                "scenario.toml", "version.json")
+FOLDER_FILES = (tracefile.TRACE, tracefile.COMPARISON_TRACE, jsondoc.METRICS, logs.EVALUATE_LOG,
+                "run.json", "config.toml", "scenario.toml", "version.json")
 """The files of a run folder the report links first (rig.runs.pipeline, rig.runs.folder)."""
 def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
              outages: list[dict[str, Any]] = ()) -> Path:
@@ -130,7 +131,7 @@ def write_report(folder: Path, body: dict[str, Any], trace: Trace, cfg: dict[str
     adaptation = plot_adaptation(folder / "adaptation.png", trace, other, other_label,
                                  adaptation_windows(body["events"], body["moves"]))
     images += [adaptation] if adaptation else []
-    return write_html(folder / "report.html", body, images)
+    return write_html(folder / REPORT, body, images)
 
 
 def _save(fig, path: Path) -> Path:

@@ -12,11 +12,11 @@ import math
 import os
 import socket
 import time
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from rig.runs.guard import one_line
 from rig.scenario import Scenario
 
 FIGURES = (
@@ -56,7 +56,8 @@ class CellJob:
 
 def run_cell(job: CellJob) -> dict[str, Any]:
     """The results row of ``job``: passed, stable, its figures, or the error it raised (one
-    line, the traceback's last frame), the worker that ran it and the wall time [s]."""
+    line with the traceback's last frame, as a run's metrics.json gives it: rig.runs.guard),
+    the worker that ran it and the wall time [s]."""
     from rig.runs.evaluate import evaluate_sil
     from rig.runs.sil import simulate
 
@@ -74,7 +75,7 @@ def run_cell(job: CellJob) -> dict[str, Any]:
         row["stable"] = is_stable(figures, job.stable_ripple_rad)
         row["realtime_factor"] = result.realtime_factor
     except Exception as err:  # a failing cell is recorded, the sweep goes on
-        row.update(passed=False, stable=False, error=_one_line(err))
+        row.update(passed=False, stable=False, error=one_line(err))
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     row["wall_s"] = time.perf_counter() - start
     return row
@@ -90,9 +91,3 @@ def is_stable(figures: dict[str, Any], ripple_rad: float) -> bool:
 
 def _number(value: Any) -> float | None:
     return None if value is None else float(value)
-
-
-def _one_line(err: Exception) -> str:
-    frame = traceback.extract_tb(err.__traceback__)[-1] if err.__traceback__ else None
-    where = f" (at {os.path.basename(frame.filename)}:{frame.lineno})" if frame else ""
-    return f"{type(err).__name__}: {err}{where}".replace("\n", " ")

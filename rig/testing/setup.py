@@ -70,5 +70,11 @@ class RunResult:
         return bool(self.body.get("passed"))
 
     def failed(self) -> list[dict[str, Any]]:
-        """The expectations that did not hold."""
-        return [x for x in self.body.get("expectations", []) if not x["ok"]]
+        """The expectations that did not hold, and the run itself when it was cut short (why,
+        and the log of the traceback when an exception cut it: rig.runs.guard)."""
+        out = [x for x in self.body.get("expectations", []) if not x["ok"]]
+        if self.body.get("cut_short"):
+            log = self.body.get("error_log")
+            out.append({"metric": "run", "ok": False, "why": "cut short: " + self.body.get(
+                "reason", "cut short") + (f"; traceback in {self.folder / log}" if log else "")})
+        return out

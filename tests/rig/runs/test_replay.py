@@ -27,8 +27,11 @@ from protocol.frames import TICK_STAMP_MODULO, FrameChecker, FrameEncoder, resta
 from protocol.timing import TS_S
 from rig.cli.controller import EVENT_COLUMNS
 from rig.cli.main import main
+from rig.cli.summary import INCOMPLETE
+from rig.records import logs
 from rig.records.buslog import BusLog
 from rig.records.tickcsv import TickCsvWriter
+from rig.runs import replay as replay_module
 from rig.runs.replay import (
     CommandMatcher,
     full_ticks,
@@ -281,3 +284,28 @@ def test_a_folder_missing_a_file_names_it(recorded: Path, tmp_path: Path, capsys
         assert main(["replay", str(folder)]) == 2
         err = capsys.readouterr().err.strip()
         assert str(folder / missing) in err and "\n" not in err
+
+
+def test_a_replay_that_raises_logs_its_traceback_and_exits_3(recorded: Path, tmp_path: Path,
+                                                             monkeypatch, capsys) -> None:
+    """A bug in the replay (here its matching of held outputs raises): one line on stderr naming
+    logs/replay.log of the folder, which holds the traceback; the run's own files untouched."""
+    folder = tmp_path / "run"
+    shutil.copytree(recorded, folder)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+
+    def broken(index: np.ndarray) -> dict[int, list[int]]:
+        raise KeyError("a held output without its step")
+
+    monkeypatch.setattr(replay_module, "holds_before", broken)
+    assert main(["replay", str(folder)]) == INCOMPLETE == 3
+    err = capsys.readouterr().err
+    log = folder.resolve() / logs.REPLAY_LOG
+    assert err.splitlines() == [
+        f"error: replay failed: KeyError: 'a held output without its step' (at test_replay.py:"
+        f"{broken.__code__.co_firstlineno + 1} in broken); traceback in {log}"]
+    text = log.read_text()
+    assert "replay failed:\nTraceback (most recent call last):" in text
+    assert "in replay\n" in text and text.rstrip().endswith(
+        "KeyError: 'a held output without its step'")
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()} == before
