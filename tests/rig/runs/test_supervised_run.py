@@ -143,8 +143,9 @@ def test_killing_hil_run_itself_leaves_nothing_running(port, tmp_path):
     run = start_run(port, tmp_path)
     try:
         child_pid(run, "console")
-        time.sleep(3.0)
-        below = descendants(run.pid)
+        end = time.monotonic() + 60.0  # the controller starts its fit worker once it is up
+        while len(below := descendants(run.pid)) < 5 and time.monotonic() < end:
+            time.sleep(0.1)
         assert len(below) >= 5, "gateway, emulator, controller (and its fit worker), console"
         run.kill()
         run.wait(10)
