@@ -9,6 +9,7 @@ from emulator.faults import Fault
 from emulator.node import EmulatorNode
 from protocol.bus import open_bus
 from protocol.frames import FrameChecker
+from protocol.timing import TS_S
 from rig import config
 
 
@@ -90,7 +91,8 @@ def test_a_reset_puts_the_rig_back_as_at_power_on_while_its_clock_goes_on():
     finally:
         bus.shutdown()
     assert len(resets) == 1, "one reset, at the next tick"
-    at = next(row.tick for row in rows if row.t_s == resets[0])
+    at = round(resets[0] / TS_S)  # the reset's tick (rows keep t_s rounded to the µs)
+    assert rows[at].tick == at
     assert rows[at - 1].payload_kg == 0.1 and rows[at - 1].theta_m_rad > 0.01, "not at rest yet"
     assert node.plant.params.payload_kg == cfg["plant"]["payload_kg"] != 0.1
     assert node.gauge.offset_nm == cfg["gauge"]["offset_nm"] != 0.3

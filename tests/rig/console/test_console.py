@@ -11,7 +11,7 @@ import pexpect
 import pytest
 
 from rig.records import tickcsv
-from tests.conftest import REPO
+from tests.conftest import REPO, realtime
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -33,6 +33,7 @@ def wait_for_payload(console: pexpect.spawn, truth_csv, payload_kg: float,
     pytest.fail(f"the payload fault never reached the emulator within {timeout_s} s")
 
 
+@realtime("the live screen must show the controller alive and ENABLED within the run")
 def test_console_keys_reach_the_rig_and_the_screen_shows_live_values(nodes, tmp_path):
     nodes.start("gateway", "--quiet", "--summary", str(tmp_path / "gateway.json"))
     nodes.start("emulator", "--quiet", "--zenoh", "--trace", str(tmp_path / "truth.csv"))
