@@ -68,7 +68,7 @@ bench: $(STAMP) compiled
 	$(PY) benchmarks/sil_speed.py
 
 ## the newest versions the ranges allow, in a throwaway venv (the lock untouched): what differs
-## from the lock, the compiled self-check, the SIL scenarios (~6 min; before `make lock`)
+## from the lock, the compiled self-check, the SIL scenarios (~4 min; before `make lock`)
 canary:
 	bash .ci/canary
 
