@@ -118,12 +118,13 @@ def install() -> str:
     if os.environ.get(PURE_ENV, "") not in ("", "0"):
         mode = f"pure ({PURE_ENV})"
     else:
+        key = None if candidate else source_key()
         files = (built_files(Path(candidate), checked=False) if candidate
-                 else built_files(cache_dir()) if CACHE.is_dir() else {})
+                 else built_files(cache_dir(key)) if CACHE.is_dir() else {})
         if files and not any(name in sys.modules for name in MODULES):
             sys.meta_path.insert(0, _CompiledFinder(files))
             mode = "compiled"
-        elif not files and (why := refusal()):
+        elif key and not files and (why := refusal(key)):
             mode = f"pure (compiled modules refused: {why})"
     _state["mode"] = mode
     return mode
@@ -133,6 +134,8 @@ def refusal(key: str | None = None) -> str | None:
     """Why the self-check refused the build of ``key`` (default: the present source), if it
     did."""
     record = refused_record()
+    if not record:
+        return None
     return record["reason"] if record.get("key") == (key or source_key()) else None
 
 
@@ -173,10 +176,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="only say whether the build matches the source (exit 1 if not)")
     args = parser.parse_args(argv)
     if args.check:
-        ok = bool(built_files(cache_dir()))
-        why = refusal()
+        key = source_key()
+        ok = bool(built_files(cache_dir(key)))
+        why = refusal(key)
         state = "up to date" if ok else f"refused: {why}" if why else "missing or stale"
-        print(f"compiled modules: {state} ({cache_dir()})")
+        print(f"compiled modules: {state} ({cache_dir(key)})")
         return 0 if ok else 1
     try:
         import mypyc  # noqa: F401

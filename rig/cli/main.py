@@ -41,8 +41,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 def _command(argv: Sequence[str]) -> str | None:
     """The subcommand named on the command line, if it is the first word (else None: the whole
     parser, for --help, --version and errors)."""
-    first = next((arg for arg in argv if not arg.startswith("-")), None)
-    return first if first in SUBCOMMANDS and argv and argv[0] == first else None
+    return argv[0] if argv and argv[0] in SUBCOMMANDS else None
 
 
 class _Version(argparse.Action):

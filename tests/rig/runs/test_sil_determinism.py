@@ -31,8 +31,8 @@ print(json.dumps({"digest": digest.hexdigest(), "numerics": numerics.in_force(),
 """
 KERNELS = ("Haswell", "SkylakeX", "Zen", "Nehalem", "Prescott")
 """The OpenBLAS kernels of the CPUs CI and the benches have had (a host picks its own)."""
-DISPATCH = ("", "X86_V3", "X86_V4 AVX512_ICL AVX512_SPR")
-"""numpy SIMD settings: as found, without AVX2, without AVX-512."""
+DISPATCH = ("X86_V3", "X86_V4 AVX512_ICL AVX512_SPR")
+"""numpy SIMD settings besides the one found: without AVX2, without AVX-512."""
 PINNABLE = numerics.state().startswith("pinned") or os.environ.get(numerics.MODE_ENV) == "host"
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600),
               pytest.mark.skipif(not PINNABLE, reason=f"not pinnable here: {numerics.state()}")]
@@ -56,7 +56,7 @@ def test_every_kernel_and_dispatch_gives_the_same_bits() -> None:
     runs = {f"OPENBLAS_CORETYPE={kernel}": _sil(name, OPENBLAS_CORETYPE=kernel)
             for kernel in KERNELS}
     runs.update({f"NPY_DISABLE_CPU_FEATURES={features}": _sil(
-        name, NPY_DISABLE_CPU_FEATURES=features) for features in DISPATCH[1:]})
+        name, NPY_DISABLE_CPU_FEATURES=features) for features in DISPATCH})
     runs["again"] = _sil(name)
     first = runs["again"]
     assert first["numerics"]["state"].startswith("pinned"), first["numerics"]
