@@ -28,22 +28,58 @@ SCENARIOS = ("paper-nominal", "payload-change", "delay-jump", "gauge-drift", "pa
 """The bundled scenarios with HIL verdicts (the map-* ones are sweeps, run with hil sweep)."""
 
 
+def cpu_times() -> list[int]:
+    """The host's CPU time counters (/proc/stat's first line: user ... steal, in jiffies)."""
+    with open("/proc/stat") as stat:
+        return [int(x) for x in stat.readline().split()[1:9]]
+
+
+def host_share(before: list[int], after: list[int]) -> dict:
+    """How the host's CPUs spent the run [%]: busy (all but idle and iowait) and steal (time the
+    hypervisor gave to other guests: a run that fails while it is high did not have a quiet
+    host)."""
+    delta = [b - a for a, b in zip(before, after, strict=True)]
+    total = sum(delta) or 1
+    return {"busy_pct": 100 * (total - delta[3] - delta[4]) / total,
+            "steal_pct": 100 * delta[7] / total}
+
+
 def run_once(name: str, out: Path) -> dict:
-    """One ``hil run`` of ``name`` into ``out/name``: its exit code and metrics.json."""
+    """One ``hil run`` of ``name`` into ``out/name``: its exit code, metrics.json and how busy
+    the host was."""
     root = out / name
     root.mkdir(parents=True, exist_ok=True)
     before = set(root.iterdir())
-    start = time.monotonic()
+    start, cpu = time.monotonic(), cpu_times()
     done = subprocess.run([*HIL, "run", name, "--runs", str(root)], capture_output=True,
                           text=True)
+    host = host_share(cpu, cpu_times())
     made = sorted(set(root.iterdir()) - before)
     metrics = {}
     if made and (made[-1] / "metrics.json").is_file():
         metrics = json.loads((made[-1] / "metrics.json").read_text())
     return {"scenario": name, "exit": done.returncode, "wall_s": time.monotonic() - start,
             "folder": str(made[-1]) if made else None, "passed": bool(metrics.get("passed")),
-            "expectations": metrics.get("expectations", []),
-            "reason": metrics.get("reason") or (done.stderr.strip().splitlines() or [""])[-1]}
+            "expectations": metrics.get("expectations", []), "host": host,
+            "timing": metrics.get("timing", {}),
+            "reason": metrics.get("reason") or _failed(metrics)
+            or (done.stderr.strip().splitlines() or [""])[-1]}
+
+
+def _failed(metrics: dict) -> str:
+    """The expectations a completed run failed, with their values."""
+    return ", ".join(f"{x['metric']} = {x.get('value')}" for x in metrics.get("expectations", [])
+                     if not x.get("ok"))
+
+
+def run_line(r: dict) -> str:
+    """One line per run: the verdict, and whether the loop kept up on a quiet host."""
+    timing, host = r.get("timing") or {}, r["host"]
+    answer = timing.get("controller_answer_p99_ms")
+    return (f"{'passed' if r['passed'] else 'FAILED'} (exit {r['exit']}, {r['wall_s']:.0f} s; "
+            f"host busy {host['busy_pct']:.0f} %, steal {host['steal_pct']:.1f} %; "
+            f"set points on time {timing.get('set_point_on_time_pct', float('nan')):.1f} %, "
+            f"controller answer p99 {float('nan') if answer is None else answer:.0f} ms)")
 
 
 def from_folders(out: Path) -> list[dict]:
@@ -102,8 +138,7 @@ def main() -> int:
             for name in args.scenarios:
                 runs.append(run_once(name, out))
                 r = runs[-1]
-                print(f"run {i + 1}/{args.runs} {name}: {'passed' if r['passed'] else 'FAILED'}"
-                      f" (exit {r['exit']}, {r['wall_s']:.0f} s)", flush=True)
+                print(f"run {i + 1}/{args.runs} {name}: {run_line(r)}", flush=True)
                 (out / "verdicts.json").write_text(json.dumps(runs, indent=1))
     except KeyboardInterrupt:
         print("stopped: the table of the runs so far", file=sys.stderr)

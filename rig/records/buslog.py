@@ -9,7 +9,6 @@ restamped with its due tick (its SyncTick): a replay applies it at that tick, no
 
 from __future__ import annotations
 
-import importlib.util
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 import can
 from can.io.canutils import CanutilsLogReader
 
+from protocol import mf4
 from protocol.errors import InputError
 
 BUS_LOG = "bus.log"
@@ -29,11 +29,11 @@ MF4_HINT = ".mf4 needs the optional asammdf package: pip install 'flexhil[mf4]'"
 
 def check_format(path: str | Path, what: str = "bus log") -> None:
     """InputError unless ``path``'s suffix is a CAN log format this installation reads and
-    writes (SUFFIXES; .mf4 only with asammdf)."""
+    writes (SUFFIXES; .mf4 only with asammdf, which it then loads: protocol.mf4)."""
     suffix = Path(path).suffix.lower()
     if suffix not in SUFFIXES:
         raise InputError(f"{what} {path}: unknown format; use one of " + ", ".join(SUFFIXES))
-    if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
+    if suffix == ".mf4" and not mf4.enable():
         raise InputError(f"{what} {path}: {MF4_HINT}")
 
 

@@ -3,11 +3,15 @@ killed mid-write leaves still read."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import can
 import numpy as np
 import pytest
 
 from emulator.truth import TruthRow
+from protocol import mf4
 from protocol.errors import InputError
 from protocol.frames import FrameEncoder
 from rig.records import buslog, jsondoc, tickcsv
@@ -78,14 +82,36 @@ def test_a_bus_log_of_an_unknown_format_is_refused_in_one_line(tmp_path):
 
 
 def test_an_mf4_log_says_which_extra_it_needs(tmp_path, monkeypatch):
-    monkeypatch.setattr(buslog.importlib.util, "find_spec", lambda name: None)
+    monkeypatch.setattr(mf4, "available", lambda: False)
     with pytest.raises(InputError,
                        match=r"needs the optional asammdf package: pip install 'flexhil\[mf4\]'"):
         buslog.BusLog(tmp_path / "x.mf4", "vcan0")
 
 
+DEFERRED_MF4 = """
+import sys
+import protocol, can
+assert "asammdf" not in sys.modules, "import can loaded asammdf"
+from rig.records import buslog
+log = buslog.BusLog(sys.argv[1], "vcan0")
+log.on_message_received(can.Message(timestamp=1.7e9, arbitration_id=0x181, data=b"\\x01\\x02"))
+log.stop()
+print([(f.arbitration_id, bytes(f.data)) for f in buslog.frames(sys.argv[1])])
+"""
+
+
+@pytest.mark.skipif(not mf4.available(), reason="asammdf (optional) not installed")
+def test_python_can_loads_without_asammdf_and_an_mf4_log_still_works(tmp_path):
+    """asammdf (0.8 s) is left out of every process's start; a bus log named .mf4 loads it and
+    python-can's MF4 writer and reader work after all."""
+    done = subprocess.run([sys.executable, "-c", DEFERRED_MF4, str(tmp_path / "bus.mf4")],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[(385, b'\\x01\\x02')]"
+
+
 MF4 = pytest.param(".mf4", 1e-6, marks=pytest.mark.skipif(
-    buslog.importlib.util.find_spec("asammdf") is None, reason="asammdf (optional) not installed"))
+    not mf4.available(), reason="asammdf (optional) not installed"))
 
 
 @pytest.mark.parametrize("suffix, stamp_tol_s", [(".log", 1e-6), (".blf", 1e-6), (".trc", 1e-6),
