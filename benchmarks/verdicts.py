@@ -1,10 +1,12 @@
 """How steady the HIL verdicts are: every bundled scenario run N times over the real bus and link.
 
-``python benchmarks/verdicts.py [--runs 10] [--out DIR] [SCENARIO ...]`` plays each scenario
-with ``hil run`` N times, interleaved (run 1 of every scenario, then run 2, ...: a slow minute of
-the host hits all of them alike), and prints per scenario how many runs passed and, per
-expectation, the pass count and the spread (min, median, max) of its metric. An expectation that
-passes fewer than N of N is a flickering verdict: the metric or the controller is at fault.
+``python benchmarks/verdicts.py [--runs 10] [--out DIR] [--set KEY=VALUE] [SCENARIO ...]`` plays
+each scenario with ``hil run`` N times, interleaved (run 1 of every scenario, then run 2, ...: a
+slow minute of the host hits all of them alike), and prints per scenario how many runs passed
+and, per expectation, the pass count and the spread (min, median, max) of its metric. An
+expectation that passes fewer than N of N is a flickering verdict: the metric or the controller
+is at fault. Each run's line says how busy the host was (its steal share too): a failure on a
+host that was not quiet says little.
 
 The run folders stay in ``--out`` (default: a new folder under /tmp) and ``verdicts.json``
 there is rewritten after every run, so a stopped benchmark keeps what it measured;
@@ -44,14 +46,15 @@ def host_share(before: list[int], after: list[int]) -> dict:
             "steal_pct": 100 * delta[7] / total}
 
 
-def run_once(name: str, out: Path) -> dict:
+def run_once(name: str, out: Path, overrides: list[str] = ()) -> dict:
     """One ``hil run`` of ``name`` into ``out/name``: its exit code, metrics.json and how busy
     the host was."""
     root = out / name
     root.mkdir(parents=True, exist_ok=True)
     before = set(root.iterdir())
     start, cpu = time.monotonic(), cpu_times()
-    done = subprocess.run([*HIL, "run", name, "--runs", str(root)], capture_output=True,
+    sets = [arg for kv in overrides for arg in ("--set", kv)]
+    done = subprocess.run([*HIL, "run", name, "--runs", str(root), *sets], capture_output=True,
                           text=True)
     host = host_share(cpu, cpu_times())
     made = sorted(set(root.iterdir()) - before)
@@ -123,6 +126,9 @@ def main() -> int:
     parser.add_argument("scenarios", nargs="*", default=list(SCENARIOS))
     parser.add_argument("--runs", type=int, default=10, help="runs per scenario (default 10)")
     parser.add_argument("--out", type=Path, help="where the run folders go (default: /tmp/...)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="a configuration override for every run "
+                        "(repeatable), e.g. to compare a setting with the default")
     parser.add_argument("--from", dest="earlier", type=Path,
                         help="print the table of an earlier benchmark's --out folder")
     args = parser.parse_args()
@@ -136,7 +142,7 @@ def main() -> int:
     try:
         for i in range(args.runs):
             for name in args.scenarios:
-                runs.append(run_once(name, out))
+                runs.append(run_once(name, out, args.overrides))
                 r = runs[-1]
                 print(f"run {i + 1}/{args.runs} {name}: {run_line(r)}", flush=True)
                 (out / "verdicts.json").write_text(json.dumps(runs, indent=1))

@@ -33,6 +33,9 @@ RUNNERS = ("process", "thread", "inline")
 TAKEN, APPLIED, FAILED = FIT_EVENTS = ("taken", "applied", "failed")
 SWITCH_INTERVAL_S = 0.0005
 PR_SET_PDEATHSIG = 1
+WORKER_NICE = 10
+"""The fit worker's nice value: a fit (tens of ms of CPU) yields to the controller's loop, which
+otherwise falls behind the link on a small host, whose late set points then look like delay."""
 
 
 def _timed(job: Any) -> tuple[Any, float]:
@@ -51,13 +54,19 @@ def _warm_up() -> None:
 def _die_with(parent_pid: int) -> None:
     """Worker initializer: the worker ends when the controller process that started it ends
     (Linux's parent-death signal), so a killed controller leaves no fit worker behind; it ends at
-    once if that process is already gone."""
+    once if that process is already gone. It runs at normal scheduling (not the controller's
+    real-time one, if any), niced by WORKER_NICE."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     except (OSError, AttributeError):
         pass
     if os.getppid() != parent_pid:
         os._exit(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.nice(WORKER_NICE)
+    except (OSError, AttributeError):
+        pass
 
 
 def _executor(runner: str) -> Executor | None:

@@ -46,7 +46,9 @@ def protect(frame_id: int, data: bytearray, counter: int) -> None:
 
 
 def crc_ok(frame_id: int, data: bytes) -> bool:
-    return data[0] == crc8(bytes([frame_id & 0xFF, frame_id >> 8]) + bytes(data[1:]))
+    """The CRC matches, and the alive counter is not 15 (profile 1 reserves it)."""
+    return (data[1] & 0x0F) != 15 and \
+        data[0] == crc8(bytes([frame_id & 0xFF, frame_id >> 8]) + bytes(data[1:]))
 '''
 """The E2E protection in plain Python (tests/rig/test_docs.py checks it against protocol.e2e)."""
 

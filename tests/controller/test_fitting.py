@@ -111,3 +111,18 @@ def _alive(pid: int) -> bool:
             return fh.read().split(") ")[1][0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_the_fit_worker_yields_the_cpu_to_the_loop() -> None:
+    """The worker process runs niced by WORKER_NICE below the controller, at normal scheduling
+    even when the controller has a real-time one."""
+    import os
+
+    from controller.fitting import WORKER_NICE, _executor
+
+    pool = _executor("process")
+    try:
+        assert pool.submit(os.nice, 0).result(60) == min(19, os.nice(0) + WORKER_NICE)
+        assert pool.submit(os.sched_getscheduler, 0).result(60) == os.SCHED_OTHER
+    finally:
+        pool.shutdown()
