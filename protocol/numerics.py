@@ -23,11 +23,16 @@ import platform
 import sys
 
 MODE_ENV = "FLEXHIL_NUMERICS"  # "host": do not pin
+ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                     "MKL_NUM_THREADS")}
+"""Numerics on one thread in every hil process and sweep worker, on any host (rig.cli sets it):
+the matrices are small, a BLAS's own threads spin on the cores the rig's other processes (or
+workers) need, and one thread is part of the pin below."""
 PINNED = {
     "OPENBLAS_CORETYPE": "Haswell",  # AVX2+FMA kernels; Zen's are the same code
-    "OPENBLAS_NUM_THREADS": "1",
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR AVX512F AVX512CD AVX512_SKX "
                                 "AVX512_CLX AVX512_CNL AVX512_FP16 AVX512_KNL AVX512_KNM",
+    **ONE_THREAD,
 }
 """The environment that pins them (numpy ignores feature names it does not know)."""
 NEEDS = ("avx2", "fma")  # the CPU flags the pinned kernels need

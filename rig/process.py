@@ -14,11 +14,6 @@ from collections.abc import Callable
 
 PR_SET_TIMERSLACK, PR_SET_PDEATHSIG = 29, 1
 MCL_CURRENT, MCL_FUTURE = 1, 2
-ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                                     "MKL_NUM_THREADS")}
-"""Numerics on one thread in every hil process and sweep worker: the matrices are small, and a
-BLAS's own threads spin on the cores the rig's other processes (or workers) need; the results
-are the same."""
 PARENT_ENV = "HIL_PARENT_PID"
 """Set by ``hil run`` for the processes it starts: the pid they must not outlive."""
 

@@ -7,7 +7,7 @@ May import everything.
 
 import os
 
-from rig.process import ONE_THREAD
+from protocol.numerics import ONE_THREAD
 
 for _name, _value in ONE_THREAD.items():  # before any hil command loads numpy
     os.environ.setdefault(_name, _value)

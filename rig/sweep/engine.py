@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from protocol.errors import ConfigError, LinkError
-from rig.process import ONE_THREAD, end_with_parent
+from protocol.numerics import ONE_THREAD
+from rig.process import end_with_parent
 from rig.sweep import cell
 from rig.sweep.cell import STOPPED, CellJob, run_cell
 
