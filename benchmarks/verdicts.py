@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 HIL = [sys.executable, "-m", "rig.cli.main"]
@@ -46,7 +47,7 @@ def host_share(before: list[int], after: list[int]) -> dict:
             "steal_pct": 100 * delta[7] / total}
 
 
-def run_once(name: str, out: Path, overrides: list[str] = ()) -> dict:
+def run_once(name: str, out: Path, overrides: Sequence[str] = ()) -> dict:
     """One ``hil run`` of ``name`` into ``out/name``: its exit code, metrics.json and how busy
     the host was."""
     root = out / name
@@ -92,7 +93,8 @@ def from_folders(out: Path) -> list[dict]:
         metrics = json.loads(path.read_text())
         runs.append({"scenario": path.parent.parent.name, "passed": bool(metrics.get("passed")),
                      "expectations": metrics.get("expectations", []),
-                     "reason": metrics.get("reason", ""), "folder": str(path.parent)})
+                     "reason": metrics.get("reason") or _failed(metrics),
+                     "folder": str(path.parent)})
     return runs
 
 

@@ -180,10 +180,10 @@ class TauChannel:
     def offer_provisional(self) -> tuple[float, float] | None:
         """Safe mode, from stored samples: at rest the motor moves 3–10 mrad, and its stick-slip
         and encoder LSB leave a right fit a relative residual of 0.2–0.35 (no lock) and bias τ̂
-        by +1–2 %. A fit that passes
-        the looser gate, explains θm ``error_fit_reference_ratio`` times better than the model in
-        use and whose τ̂ is not at the edge of the searched range (τ_max minus the history
-        transient) is offered to the provisional sentinel; its (τ̂, μ̂) [s] when it latches."""
+        by +1–2 %. A fit that passes the looser gate, explains θm ``error_fit_reference_ratio``
+        times better than the model in use and whose τ̂ is not at the edge of the searched range
+        (τ_max minus the history transient) is offered to the provisional sentinel; its (τ̂, μ̂)
+        [s] when it latches."""
         if self.state is not TauState.FROM_HISTORY:
             return None
         d = self._estimate

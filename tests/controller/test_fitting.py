@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -10,7 +11,7 @@ from typing import Any
 import pytest
 
 from controller.core import ControllerCore
-from controller.fitting import FitRunner
+from controller.fitting import WORKER_NICE, FitRunner, _executor
 from tests.conftest import REPO
 from tests.controller.sil import NOMINAL, load_cfg, simulate, variant
 
@@ -116,10 +117,6 @@ def _alive(pid: int) -> bool:
 def test_the_fit_worker_yields_the_cpu_to_the_loop() -> None:
     """The worker process runs niced by WORKER_NICE below the controller, at normal scheduling
     even when the controller has a real-time one."""
-    import os
-
-    from controller.fitting import WORKER_NICE, _executor
-
     pool = _executor("process")
     try:
         assert pool.submit(os.nice, 0).result(60) == min(19, os.nice(0) + WORKER_NICE)
