@@ -10,7 +10,7 @@ tick; u = θm* [rad] is the motor set point to send. The predictor (:mod:`contro
 computes u; the supervisor (:mod:`controller.supervisor`, §9.5) then sees (u as sent, θm as
 received), so the delay estimator identifies the whole round trip, and retunes the predictor on
 each lock (applied bumplessly at the start of the next tick). ``hold()`` is the output while the
-sensors are stale.
+sensors are stale, ``track()`` the one while the drive applies no set points.
 """
 
 from __future__ import annotations
@@ -48,6 +48,16 @@ class ControllerCore:
     def step(self, r_tip_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
         """One tick: tip reference [rad], encoder [rad], gauge [N·m] -> motor set point [rad]."""
         u = self._sp_step(r_tip_rad, theta_m_rad, gauge_nm)
+        self._sup_step(r_tip_rad, theta_m_rad, gauge_nm, u)
+        self._u = u
+        return u
+
+    def track(self, r_tip_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
+        """A tick with the drive applying no set points (not ENABLED, controller.takeover):
+        θm* = θm, where the drive holds the arm, so that enabling it moves nothing; the
+        predictor starts again at rest at the next :meth:`step`, and the supervisor sees the
+        held arm. Returns θm* [rad]."""
+        u = self.smith.hold_at(theta_m_rad, gauge_nm)
         self._sup_step(r_tip_rad, theta_m_rad, gauge_nm, u)
         self._u = u
         return u

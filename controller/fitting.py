@@ -94,6 +94,7 @@ class FitRunner:
         self.offloaded = self._pool is not None
         supervisor.inline_fit = not self.offloaded
         self._future: Future | None = None
+        self._warm = runner != "process"
         if runner == "process":
             self._future = self._pool.submit(_warm_up)
         self.durations_s: list[float] = []
@@ -110,6 +111,12 @@ class FitRunner:
         if job is not None:
             self._future = self._pool.submit(_timed, job)
             self._event(TAKEN)
+
+    @property
+    def ready(self) -> bool:
+        """The worker has started and imported the fit's modules (or there is none, or it
+        failed: the fits then go inline)."""
+        return self._warm
 
     def wait_ready(self, timeout_s: float) -> bool:
         """Wait (at most ``timeout_s`` [s]) for the worker to have started and imported the
@@ -136,6 +143,7 @@ class FitRunner:
                 self._fall_back(err)
                 return
             if outcome is None:
+                self._warm = True
                 return  # the warm-up
             result, elapsed = outcome
             self.durations_s.append(elapsed)
@@ -151,7 +159,7 @@ class FitRunner:
               f"({type(err).__name__}: {err}); fitting inline from now on", file=sys.stderr,
               flush=True)
         self.failures += 1
-        self.runner, self.offloaded = "inline", False
+        self.runner, self.offloaded, self._warm = "inline", False, True
         self.supervisor.inline_fit = True
         self._event(FAILED)
         if self._pool is not None:

@@ -30,10 +30,10 @@ class TickGaps:
         """Fill or coast the ticks between the last step and this one, on ``tick``'s sensors
         and reference ``r_rad``; False when they are old (arrived after a later tick's): not
         to be stepped."""
+        if self.is_old(tick):
+            return False
         if self.last_tick is not None:
             gap = (tick - self.last_tick - 1) % TICK_STAMP_MODULO
-            if gap >= TICK_STAMP_MODULO - OLD_TICKS:
-                return False
             if 0 < gap <= MAX_FILL_TICKS:
                 self._fill(gap, r_rad, theta_m_rad, gauge_nm)
             elif 0 < gap <= MAX_COAST_TICKS:
@@ -41,6 +41,13 @@ class TickGaps:
                 self.coasted += gap
         self.last_tick, self.last_sample = tick, (theta_m_rad, gauge_nm)
         return True
+
+    def is_old(self, tick: int) -> bool:
+        """``tick``'s sensors arrived after a later tick's (up to OLD_TICKS behind the last
+        step): already coasted over, not to be stepped."""
+        if self.last_tick is None:
+            return False
+        return (tick - self.last_tick - 1) % TICK_STAMP_MODULO >= TICK_STAMP_MODULO - OLD_TICKS
 
     def _fill(self, gap: int, r_rad: float, theta_m_rad: float, gauge_nm: float) -> None:
         """``gap`` ticks before this one never came: stand-ins interpolated between the last

@@ -4,13 +4,15 @@ Event driven: each tick's ENCODER + GAUGE pair (matched by their Tick) is one co
 its DRIVE_CMD goes out at once, so the controller adds no clock phase of its own to the loop. When
 the sensors go stale (none for ``timing.sensor_stale_s``) it keeps sending its held output every
 Ts, stamped with the ticks after the last it answered, and reports it; the answers to late
-sensors then supersede those holds at the drive (emulator.drive.SetPointQueue). Ticks whose
+sensors then supersede those holds at the drive (emulator.drive.SetPointQueue). While the drive
+reports no ENABLED the core tracks the held arm, and takes over bumplessly when it does
+(controller.takeover). Ticks whose
 sensors never came are filled with interpolated sensors (gaps up to MAX_FILL_TICKS) or coasted
 (longer), so the estimators keep the plant's time axis. The Enable / FaultReset bits come from
 the drive state in DRIVE_STATUS (controller.commander). Delay fits run beside the tick loop
 (controller.fitting). What ``hil replay`` needs beyond the steps goes to ``record_event`` as
 (core tick, event): the fit events (controller.fitting.FIT_EVENTS) and REFERENCE, the operator's
-reference replacing the stand-in held since the start.
+first reference (before it the arm is held where it was found).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from controller.commander import DriveCommander, SetPointLimiter
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
 from controller.gaps import TickGaps
+from controller.takeover import TakeOver
 from protocol.bus import OwnEchoFilter
 from protocol.frames import (
     NODE_STATES,
@@ -40,14 +43,16 @@ OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
 RUNNING = NODE_STATES["RUNNING"]
 SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
-REFERENCE = "reference"  # the event of the operator's reference taking over (take_over_reference)
+REFERENCE = "reference"  # the event of the operator's first reference
 
 
 class StepRow(NamedTuple):
     """One controller step as the process records it (angles [rad], torques [N·m], times [s]):
-    the sensors' tick, the time since start, the operator reference, the set point sent, the
-    sensors, the model in use and the sentinels (ControllerCore.TRACE_FIELDS), how long the
-    step took [µs], whether the sensors were stale, and the core's tick count before the step."""
+    the sensors' tick, the time since start, the operator reference (before the first, where
+    the arm is held), the set point sent, the sensors, the model in use and the sentinels
+    (ControllerCore.TRACE_FIELDS), how long the step took [µs], whether the sensors were stale,
+    the core's tick count before the step, and whether the drive was engaged (reported ENABLED:
+    else the core tracked the held arm)."""
 
     tick: int
     t_s: float
@@ -68,6 +73,7 @@ class StepRow(NamedTuple):
     step_us: float
     stale: int
     core_tick: int
+    engaged: int
 
 
 class ControllerNode:
@@ -93,7 +99,8 @@ class ControllerNode:
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
-        self._r_hold: float | None = None
+        self._referenced = False
+        self.takeover = TakeOver.from_config(cfg, TS_S)
         self.gaps = TickGaps(core)
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
@@ -104,9 +111,14 @@ class ControllerNode:
     def stop(self) -> None:
         self._stop = True
 
-    def run(self, duration_s: float | None = None) -> None:
-        """Serve until stopped or for ``duration_s``; the fit worker is stopped at the end."""
+    def run(self, duration_s: float | None = None,
+            on_ready: Callable[[bool], None] | None = None, ready_within_s: float = 0.0) -> None:
+        """Serve until stopped or for ``duration_s``; the fit worker is stopped at the end.
+        ``on_ready(worker_up)`` is called once, when the fit worker is up or ``ready_within_s``
+        [s] have passed without it: the loop serves the drive meanwhile (a restarted controller
+        takes over without waiting for its worker)."""
         end = math.inf if duration_s is None else time.monotonic() + duration_s
+        ready_by = time.monotonic() + ready_within_s
         self.dropped_at_start = self._drop_backlog()
         try:
             while not self._stop and time.monotonic() < end:
@@ -115,6 +127,9 @@ class ControllerNode:
                 if frame is not None:
                     self._handle(frame, now)
                 self.fits.poll()
+                if on_ready is not None and (self.fits.ready or now >= ready_by):
+                    on_ready(self.fits.ready)
+                    on_ready = None
                 self._keep_alive(now, idle=frame is None
                                  or frame.arbitration_id not in SENSOR_FRAME_IDS)
         finally:
@@ -161,37 +176,37 @@ class ControllerNode:
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
         """One controller step on the sensors of ``tick``; ticks that never came are filled
         (short gaps) or coasted first, so the model and the estimators stay on the plant's time
-        axis."""
-        r = self._reference(theta_m)
-        if not self.gaps.before_step(tick, r, theta_m, gauge):
+        axis. The core steps with the drive engaged, else it tracks the held arm."""
+        if self.gaps.is_old(tick):
             return  # an old pair arriving late: already coasted over
+        r_operator = self._operator_reference()
+        r = self.takeover.reference(r_operator, self.commander.engaged, theta_m)
+        if self.takeover.jumped:
+            self.core.supervisor.take_over_reference(r)
+        self.gaps.before_step(tick, r, theta_m, gauge)
+        tracking = self.takeover.tracking
         start = time.perf_counter_ns()
-        u = self.core.step(r, theta_m, gauge)
+        u = (self.core.track if tracking else self.core.step)(r, theta_m, gauge)
         step_us = (time.perf_counter_ns() - start) / 1e3
         self.fits.submit_if_wanted()
         self._last_sensor, self._stale, self._holds_since_step = now, False, 0
         self.steps += 1
         sent = self._send(u, now, tick)
         if self.record or (self.publish and self.steps % TELEMETRY_EVERY == 0):
+            shown = self.takeover.value if r_operator is None else r_operator
             tel = self.core.telemetry()
             if self.record:
-                self._record(tick, now, r, sent, theta_m, gauge, tel, step_us)
+                self._record(tick, now, shown, sent, theta_m, gauge, tel, step_us, not tracking)
             if self.publish and self.steps % TELEMETRY_EVERY == 0:
-                self.publish({**tel, "reference_rad": r, "drive_state": self.commander.drive_state,
-                              "stale": self._stale, "steps": self.steps})
+                self.publish({**tel, "reference_rad": shown, "stale": self._stale,
+                              "drive_state": self.commander.drive_state, "steps": self.steps})
 
-    def _reference(self, theta_m: float) -> float:
-        """The operator's tip reference [rad]; before the first one came (e.g. a restarted
-        controller), θm of the first step: the arm is held where it was found, not driven to 0,
-        and the reference's arrival is not taken for an operator move."""
+    def _operator_reference(self) -> float | None:
+        """The operator's tip reference [rad], None before the first one came (e.g. a restarted
+        controller: the arm is then held where it was found); its arrival is recorded."""
         r = self.reference()
-        if r is None:
-            if self._r_hold is None:
-                self._r_hold = theta_m
-            return self._r_hold
-        if self._r_hold is not None:
-            self.core.supervisor.take_over_reference(r)
-            self._r_hold = None
+        if r is not None and not self._referenced:
+            self._referenced = True
             if self.record_event:
                 self.record_event(self.core.supervisor.tick, REFERENCE)
         return r
@@ -227,14 +242,14 @@ class ControllerNode:
         return u
 
     def _record(self, tick: int, now: float, r: float, u: float, theta_m: float, gauge: float,
-                tel: dict[str, Any], step_us: float) -> None:
+                tel: dict[str, Any], step_us: float, engaged: bool) -> None:
         assert self.record is not None
         self.record(StepRow(tick, round(now - self._t0, 6), r, u, theta_m, gauge,
                             tel["tip_estimate_rad"], tel["omega_hat"], tel["k_hat"],
                             tel["tau_hat"], tel["mu_hat"], tel["omega_ratio"], tel["tau_ratio"],
                             _flag(tel["omega_locked"]), _flag(tel["tau_locked"]),
                             _flag(tel["identifying"]), round(step_us, 1), int(self._stale),
-                            int(tel["tick"]) - 1))
+                            int(tel["tick"]) - 1, int(engaged)))
 
 
 def _flag(value: Any) -> float | int:

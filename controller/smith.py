@@ -233,10 +233,24 @@ class SmithPredictor(BumplessRetune):
         self.u = u
         return u
 
+    def hold_at(self, theta_m_rad: float, gauge_nm: float) -> float:
+        """A tick with the drive applying no set points, holding the arm (controller.takeover):
+        θm* is θm, so that enabling the drive moves nothing, and the next step starts at rest at
+        the θm it measures (:meth:`reset`); no prediction error meanwhile. Returns θm [rad]."""
+        self._started = False
+        self._transfer = 0.0
+        self.y_meas = self.y_hat = theta_m_rad - gauge_nm * self._inv_k
+        self.prediction_error = 0.0
+        self.u = theta_m_rad
+        return theta_m_rad
+
     def coast(self) -> float:
         """A tick whose sensors never came (link cut, lost frames): the undelayed model goes on
         with the held output, so its history stays aligned with the plant's ticks; F and D^α
-        keep their memory. Returns the held θm* [rad]."""
+        keep their memory (before the first step or while held: nothing to advance). Returns
+        the held θm* [rad]."""
+        if not self._started:
+            return self.u
         n, i = self._n, self._i
         if self.gauge_noise is not None:
             self.gauge_noise.gap()

@@ -76,6 +76,14 @@ class PythonCore:
         self._u = held
         return held
 
+    def track(self, r_tip_rad: float, theta_m_rad: float, gauge_nm: float) -> float:
+        """A tick with the drive applying no set points: the user's controller steps as usual
+        (its time axis goes on) and θm, where the drive holds the arm, is sent instead of its
+        output, so that enabling the drive moves nothing (controller.takeover)."""
+        self.step(r_tip_rad, theta_m_rad, gauge_nm)
+        self._u = theta_m_rad
+        return theta_m_rad
+
     def coast(self, ticks: int = 1) -> float:
         """Ticks without sensors: the output is held."""
         self.supervisor.tick += ticks

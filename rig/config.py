@@ -88,6 +88,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "controller.kind": (str, ("builtin", "external", "python")),
     "controller.factory": (str, None),
     "controller.external_wait_s": (float, (1.0, 3600.0)),
+    "controller.takeover_speed_rad_s": (float, (0.01, 100.0)),
     "sil.stall_rate_hz": (float, (0.0, 500.0)),
     "sil.stall_mean_s": (float, (0.0, 1.0)),
     "sil.first_tick": (int, NONNEG),

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from controller.takeover import quintic
 from protocol.errors import MISSING, Bare, ConfigError, ScenarioError
 from protocol.faults import EVENTS, owner
 from rig import config, defaults
@@ -209,7 +210,7 @@ def _shape(shape: str, x: float) -> float:
         return 1.0
     if shape == "ramp":
         return x
-    return x**3 * (10 - 15 * x + 6 * x * x)
+    return quintic(x)
 
 
 def _toml(value: Any) -> str:

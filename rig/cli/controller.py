@@ -99,22 +99,27 @@ def run(args: argparse.Namespace) -> int:
                           lambda values: publisher.put(encode_telemetry(values)),
                           steps.write if steps else None,
                           (lambda tick, event: events.write((tick, event))) if events else None)
-    if not node.fits.wait_ready(FIT_WORKER_START_S):
-        print("controller: the fit worker is not up yet; going on", file=sys.stderr)
-    token = session.liveliness().declare_token(keys.alive("controller"))  # ready: hil run starts
+    token: list[Any] = []
+
+    def ready(worker_up: bool) -> None:
+        """Alive once the fit worker is up (hil run then starts the scenario), so that its
+        start does not take the CPU from the first moves; the drive is served meanwhile."""
+        if not worker_up:
+            print("controller: the fit worker is not up yet; going on", file=sys.stderr)
+        token.append(session.liveliness().declare_token(keys.alive("controller")))
+        if not args.quiet:
+            print(f"controller ({args.site} site) on {bus.channel_info} "
+                  f"({', '.join(tuned) or 'default scheduling'}); Ctrl-C stops", flush=True)
+
     stop_on_signals(node.stop)
-    if not args.quiet:
-        print(f"controller ({args.site} site) on {bus.channel_info} "
-              f"({', '.join(tuned) or 'default scheduling'}); Ctrl-C stops", flush=True)
     try:
-        node.run(args.duration)
+        node.run(args.duration, ready, FIT_WORKER_START_S)
     finally:
         snapshot = {**node.snapshot(), "reference_updates": reference.updates}
         if args.summary:
             Path(args.summary).write_text(json.dumps(snapshot, indent=1, default=str))
-        for entity in (subscriber, token, publisher):
-            if entity is not None:
-                entity.undeclare()
+        for entity in (subscriber, *token, publisher):
+            entity.undeclare()
         session.close()
         bus.shutdown()
         for writer in (steps, events):

@@ -10,10 +10,12 @@ What the replay feeds the controller, the least that makes it repeat the recorde
 - from the controller's record (``controller-N.csv``, controller.node.StepRow): the ticks it
   stepped, in their order, hence the gaps it filled or coasted (controller.node's rule), and the
   operator's tip reference of each step (the console's timing is not the controller's to replay);
+- whether the drive was engaged at each step (the core tracked the held arm when not, and the
+  current build's take-over, controller.takeover, runs again on it);
 - from its events (``controller-N-events.csv``): each delay fit taken and its result applied at
   the core tick they were in the recording (the fit itself is computed again, inline, by the
-  current build), a failed fit worker (fits inline from then), and the operator's reference
-  taking over from the stand-in held since the start;
+  current build), a failed fit worker (fits inline from then), and the operator's first
+  reference (before it the arm was held where it was found);
 - the held outputs sent while the sensors were stale: the DRIVE_CMDs of the log between two
   steps' commands, stamped as controller.node stamps them.
 
@@ -47,6 +49,7 @@ from controller.core import ControllerCore
 from controller.fitting import APPLIED, FAILED, FIT_EVENTS, TAKEN
 from controller.gaps import MAX_COAST_TICKS, MAX_FILL_TICKS
 from controller.node import REFERENCE
+from controller.takeover import TakeOver
 from protocol.errors import InputError
 from protocol.frames import TICK_STAMP_MODULO, FrameChecker, Layout, message, stamp_offset
 from protocol.timing import TS_S
@@ -325,6 +328,8 @@ class SegmentReplay:
         self.core = ControllerCore.from_config(cfg, inline_fit=inline)
         self.sup = self.core.supervisor
         self.limiter = SetPointLimiter.from_config(cfg, TS_S)
+        self.takeover = TakeOver.from_config(cfg, TS_S)
+        self._referenced = False
         self._result: Any = None
         self._events: deque[tuple[int, str]] = deque()
 
@@ -332,19 +337,24 @@ class SegmentReplay:
             trip: np.ndarray, out: Compared) -> None:
         s = seg.steps
         self._events = deque(seg.events)
+        # a record from before the take-over wrote no REFERENCE when the first step had one
+        self._referenced = all(event != REFERENCE for _, event in seg.events)
         holds = holds_before(index)
         last: tuple[int, float, float] | None = None  # tick, θm, Γ̂ of the last step
+        # a record from before the take-over: the drive taken as engaged throughout
+        engaged = s.get("engaged", np.ones(len(ticks)))
         for i, k in enumerate(ticks.tolist()):
-            r = float(s["reference_rad"][i])
             theta, gauge = self._sensors(bus, k, s, i, out)
-            self._between(r)
+            self._between()
+            r = self._reference(float(s["reference_rad"][i]), bool(engaged[i]), theta)
             for n, j in enumerate(holds.get(i, ()), start=1):  # held outputs since the last step
                 u = self._send(int(last[0]) + n, self.core.hold())
                 out.add(seg.name, int(last[0]) + n, int(bus.due[j]), u, float(bus.value[j]), True)
             if last is not None:
                 self._gap(k - last[0] - 1, r, last, theta, gauge)
             out.schedule_mismatches += self.sup.tick != int(s["core_tick"][i])
-            u = self._send(k, self.core.step(r, theta, gauge))
+            step = self.core.track if self.takeover.tracking else self.core.step
+            u = self._send(k, step(r, theta, gauge))
             last = (k, theta, gauge)
             out.steps += 1
             if index[i] < 0 and u == u and math.isnan(s["theta_m_ref_sent_rad"][i]):
@@ -362,7 +372,14 @@ class SegmentReplay:
         out.sensor_mismatches += logged != recorded
         return logged or recorded
 
-    def _between(self, r: float) -> None:
+    def _reference(self, recorded: float, engaged: bool, theta_m: float) -> float:
+        """The core's reference of this step, as controller.node takes it over."""
+        r = self.takeover.reference(recorded if self._referenced else None, engaged, theta_m)
+        if self.takeover.jumped:
+            self.sup.take_over_reference(r)
+        return r
+
+    def _between(self) -> None:
         """The recorded events up to this core tick, in their order."""
         while self._events and self._events[0][0] <= self.sup.tick:
             _, event = self._events.popleft()
@@ -375,7 +392,7 @@ class SegmentReplay:
             elif event == FAILED:
                 self.sup.inline_fit, self._result = True, None
             elif event == REFERENCE:
-                self.sup.take_over_reference(r)
+                self._referenced = True
 
     def _gap(self, gap: int, r: float, last: tuple[int, float, float], theta: float,
              gauge: float) -> None:

@@ -55,6 +55,7 @@ def test_a_fit_in_the_worker_process_equals_the_fit_in_this_one() -> None:
     owner = OneJob(job)
     runner = FitRunner(owner, "process")
     assert owner.inline_fit is False, "the supervisor leaves its fits to the runner"
+    assert not runner.ready, "spawning the worker takes seconds"
     try:
         end = time.monotonic() + 60.0  # spawning the worker imports numpy and scipy
         while not owner.results and time.monotonic() < end:
@@ -63,6 +64,7 @@ def test_a_fit_in_the_worker_process_equals_the_fit_in_this_one() -> None:
             time.sleep(0.01)
     finally:
         runner.close()
+    assert runner.ready and runner.skipped > 0, "wanted while warming up: skipped, not waited"
     assert len(owner.results) == 1
     gen_there, there = owner.results[0]
     assert gen_there == gen

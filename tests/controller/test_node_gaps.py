@@ -16,6 +16,7 @@ import pytest
 import controller.gaps as gaps_module
 from controller.core import ControllerCore
 from controller.node import ControllerNode
+from emulator.drive import ENABLED
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
 from protocol.timing import TS_S as TS
@@ -37,6 +38,7 @@ def run_node(channel: str, seconds: float, reference: Callable[[int], Callable[[
     enc, gauge = Encoder.from_config(cfg), GaugeAmplifier.from_config(cfg)
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=lambda: None)
+    node.commander.on_status(ENABLED)  # the drive applies its set points
     line: deque[float] = deque([set_point0] * (1 + round(TAU_LINK_S / TS)))
     try:
         for k in range(round(seconds / TS)):
@@ -80,6 +82,7 @@ def test_without_a_reference_yet_the_arm_is_held_where_it_is() -> None:
         cfg = load_cfg(estimator__fit_runner="inline")
         bus = can.Bus(interface="virtual", channel="no-ref", receive_own_messages=False)
         node = ControllerNode(cfg, bus, ControllerCore.from_config(cfg), reference=reference)
+        node.commander.on_status(ENABLED)  # the drive applies its set points
         try:
             for k in range(200):
                 node._step(k, 0.5, 0.0, 0.0)
@@ -88,7 +91,7 @@ def test_without_a_reference_yet_the_arm_is_held_where_it_is() -> None:
             bus.shutdown()
         held[name] = node.core.hold()
     assert held["none"] == pytest.approx(0.5, abs=1e-6)
-    assert held["zero"] < 0.1
+    assert held["zero"] < 0.4  # on its way to 0 by the take-over's blend (0.4 s for 0.5 rad)
 
 
 def test_the_first_reference_taking_over_the_hold_is_not_an_operator_move() -> None:
@@ -111,7 +114,8 @@ def test_the_first_reference_taking_over_the_hold_is_not_an_operator_move() -> N
 
 def test_a_first_reference_that_is_a_move_is_identified() -> None:
     """A console whose first reference is already a move (the interactive one publishes only
-    on a key press): the take-over is that move, and it is identified."""
+    on a key press): the take-over is that move, blended in (r leaves the deadband a tick
+    after it starts), and it is identified."""
     move_tick = round(1.0 / TS)
 
     def reference(k: int) -> Callable[[], Any]:
@@ -119,5 +123,5 @@ def test_a_first_reference_that_is_a_move_is_identified() -> None:
         return lambda: r
 
     node = run_node("first-move", 3.5, reference)
-    assert [e["tick"] for e in node.core.restart_events] == [move_tick]
+    assert [e["tick"] for e in node.core.restart_events] == [move_tick + 1]
     assert {e["kind"] for e in node.core.lock_events} == {"omega", "tau"}

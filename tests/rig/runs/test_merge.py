@@ -58,7 +58,7 @@ def test_a_controller_killed_before_it_wrote_its_trace_leaves_nan_rows(tmp_path)
     truth.close()
     first = TickCsvWriter(tmp_path / "controller-1.csv", StepRow._fields)
     for tick in range(10):
-        first.write(StepRow(tick, tick * TS, 0.1, *[0.0] * 14, 0, tick))
+        first.write(StepRow(tick, tick * TS, 0.1, *[0.0] * 14, 0, tick, 1))
     first.close()
     files = [tmp_path / "controller-1.csv", tmp_path / "controller-2.csv"]  # the 2nd never wrote
     rows = tickcsv.read(tmp_path / "truth.csv")

@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 
 from controller.core import ControllerCore
 from controller.node import ControllerNode, StepRow
+from emulator.drive import DISABLED, ENABLED, FAULT
 from emulator.plant import FlexibleLinkPlant, PlantParams
 from emulator.sensors import Encoder, GaugeAmplifier
 from protocol.errors import InputError
@@ -28,7 +29,7 @@ from protocol.timing import TS_S
 from rig.cli.controller import EVENT_COLUMNS
 from rig.cli.main import main
 from rig.cli.summary import INCOMPLETE
-from rig.records import logs
+from rig.records import logs, tickcsv
 from rig.records.buslog import BusLog
 from rig.records.tickcsv import TickCsvWriter
 from rig.runs import replay as replay_module
@@ -45,7 +46,9 @@ from tests.controller.sil import load_cfg
 M = TICK_STAMP_MODULO
 ROUND_TRIP = 231  # ticks from a step's tick to the due tick its command is restamped with
 FIRST_TICK = M - 300  # the record's 16-bit ticks wrap during the recording
-TAKE_OVER_S, MOVE_S, RECORD_S, HOLD_S = 0.1, 0.3, 1.6, 1.4
+TAKE_OVER_S, MOVE_S, RECORD_S, HOLD_S = 0.1, 0.3, 3.0, 2.8
+ENGAGED_S = 0.05  # the drive reports ENABLED from here (DISABLED before)
+FAULT_S, BACK_S, R_BACK = (1.5, 1.6), 2.1, -0.2  # FAULT, then the reference moved, then ENABLED
 LINK_DELAY_S = 0.46
 
 
@@ -169,11 +172,18 @@ def record_run(folder: Path) -> None:
     frames, checker = FrameEncoder(), FrameChecker()
     line = deque([0.0] * round(LINK_DELAY_S / TS_S))
     start = time.perf_counter()
+    drive_hold: float | None = None
     try:
         for n in range(round(RECORD_S / TS_S)):
             k, t = FIRST_TICK + n, n * TS_S
             time.sleep(max(0.0, start + t - time.perf_counter()))  # the rig's pace: fits keep up
-            r[0] = None if t < TAKE_OVER_S else 0.0 if t < MOVE_S else 0.5
+            r[0] = (None if t < TAKE_OVER_S else 0.0 if t < MOVE_S else
+                    0.5 if t < FAULT_S[1] else R_BACK)
+            state = (ENABLED if ENGAGED_S <= t < FAULT_S[0] or t >= BACK_S
+                     else FAULT if t >= FAULT_S[0] else DISABLED)
+            node.commander.on_status(state)  # the drive: it holds the arm unless ENABLED
+            drive_hold = plant.theta_m if state != ENABLED and drive_hold is None else (
+                None if state == ENABLED else drive_hold)
             sensed = [frames.encode("SYNC", Tick=k),
                       frames.encode("ENCODER", ThetaM=enc.read(plant.theta_m), Tick=k % M),
                       frames.encode("GAUGE", GaugeTorque=amp.read(plant.gauge_torque)[0],
@@ -191,7 +201,8 @@ def record_run(folder: Path) -> None:
                     log.sent(cmd, t)
             held = node.core.hold()
             line.append(0.0 if held != held else held)
-            plant.step(line.popleft())
+            commanded = line.popleft()
+            plant.step(commanded if drive_hold is None else drive_hold)
             amp.advance(TS_S)
     finally:
         node.fits.close()
@@ -228,6 +239,27 @@ def test_a_recording_replays_to_the_very_same_set_points(recorded: Path) -> None
     assert out.sensor_mismatches == out.schedule_mismatches == 0
     assert out.first_beyond(0.0) is None, out.delta.max()
     assert np.ptp(out.recorded) > 0.4, "a move was replayed"
+
+
+def test_the_node_tracks_the_held_arm_and_takes_over_without_a_jump(recorded: Path) -> None:
+    """While the drive is not engaged the node sends θm (what the drive holds); after the fault,
+    during which the operator's reference moved 0.3 rad, the set point goes there by a blend,
+    not a step (a step would fault the drive on FOLLOWING_ERROR or throw the arm)."""
+    rows = tickcsv.read(recorded / "controller-1.csv")
+    t, engaged = rows["t_s"] - rows["t_s"][0], rows["engaged"]
+    sent, theta = rows["theta_m_ref_sent_rad"], rows["theta_m_rad"]
+    off = engaged == 0
+    assert off[t < ENGAGED_S].all() and off[(t > FAULT_S[0]) & (t < BACK_S)].all()
+    assert not off[(t > ENGAGED_S + 0.01) & (t < FAULT_S[0])].any()
+    assert np.abs(sent[off] - theta[off]).max() < 1e-4, "tracking sends the held θm"
+    back, start = t >= BACK_S, theta[t >= BACK_S][0]
+    first = sent[back][:10].mean()  # 20 ms in: a step would be at R_BACK already
+    assert abs(first - start) < 0.1 and abs(start - R_BACK) > 0.5, "no bump at the enable"
+    half = BACK_S + abs(start - R_BACK) / load_cfg()["controller"]["takeover_speed_rad_s"] / 2
+    middle = sent[(t >= half - 0.02) & (t < half + 0.02)].mean()  # the blend half done
+    assert min(start, R_BACK) + 0.05 < middle < max(start, R_BACK) - 0.05, "a blend, not a step"
+    end = sent[t > HOLD_S - 0.05][:10].mean()  # the blend just over, the loop still on its way
+    assert (start - end) / (start - R_BACK) > 0.6, "and it goes there"
 
 
 def test_a_tuning_change_diverges(recorded: Path) -> None:
