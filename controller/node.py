@@ -116,7 +116,8 @@ class ControllerNode:
         """Serve until stopped or for ``duration_s``; the fit worker is stopped at the end.
         ``on_ready(worker_up)`` is called once, when the fit worker is up or ``ready_within_s``
         [s] have passed without it: the loop serves the drive meanwhile (a restarted controller
-        takes over without waiting for its worker)."""
+        takes over without waiting for its worker), and what queued while the worker's start
+        took the CPU is dropped then, so that the run starts on live sensors."""
         end = math.inf if duration_s is None else time.monotonic() + duration_s
         ready_by = time.monotonic() + ready_within_s
         self.dropped_at_start = self._drop_backlog()
@@ -128,6 +129,7 @@ class ControllerNode:
                     self._handle(frame, now)
                 self.fits.poll()
                 if on_ready is not None and (self.fits.ready or now >= ready_by):
+                    self.dropped_at_start += self._drop_backlog()
                     on_ready(self.fits.ready)
                     on_ready = None
                 self._keep_alive(now, idle=frame is None
