@@ -138,11 +138,17 @@ class ControllerNode:
             self.fits.close()
 
     def _drop_backlog(self) -> int:
-        """Skip the frames queued before the loop started (while this process was starting):
-        the controller starts on live sensors, not on a backlog it would answer too late."""
+        """Skip the frames queued so far (while this process or its fit worker was starting):
+        the controller starts on live sensors, not on a backlog it would answer too late. They
+        are still checked, so that their counters are not taken for lost frames and the drive
+        state stays current."""
         n = 0
-        while self.bus.recv(0.0) is not None:
+        while (frame := self.bus.recv(0.0)) is not None:
             n += 1
+            if not self.echo.is_echo(frame) and not frame.is_error_frame:
+                checked = self.checker.check(frame)
+                if checked.accepted and checked.name == "DRIVE_STATUS":
+                    self.commander.on_status(int(checked.signals["State"]))
         return n
 
     def snapshot(self) -> dict[str, Any]:

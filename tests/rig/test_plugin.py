@@ -34,14 +34,17 @@ def test_hil_config_gives_each_test_its_own_ports(hil_config, request):
 def test_hil_rig_drives_live_processes_over_the_link(hil_rig):
     hil_rig.start()
     hil_rig.reference(0.2)
+    # the tip estimate θm − Γ̂/k̂ carries the gauge's offset: −χ/k at rest
+    cfg = hil_rig.cfg
+    at_rest = 0.2 - cfg["gauge"]["offset_nm"] / cfg["plant"]["stiffness_nm_per_rad"]
     end = time.monotonic() + 20.0
     tel = hil_rig.telemetry()
     while time.monotonic() < end and not (
-            tel["reference_rad"] == 0.2 and abs(tel["tip_estimate_rad"] - 0.2) < 0.02):
+            tel["reference_rad"] == 0.2 and abs(tel["tip_estimate_rad"] - at_rest) < 0.005):
         time.sleep(0.2)
         tel = hil_rig.telemetry()
     assert tel["reference_rad"] == 0.2
-    assert abs(tel["tip_estimate_rad"] - 0.2) < 0.02, tel
+    assert abs(tel["tip_estimate_rad"] - at_rest) < 0.005, tel
     ack = hil_rig.fault("payload", 0.08)
     assert not ack.error and ack.by == "emulator", ack
     assert hil_rig.stop("controller") == 0
