@@ -20,12 +20,9 @@ What the replay feeds the controller, the least that makes it repeat the recorde
   steps' commands, stamped as controller.node stamps them.
 
 The set points go through the controller's SetPointLimiter and the DBC encoding of ThetaMRef, as
-sent. Each is compared with the DRIVE_CMD of the log that carried it. The gateway restamps a
-command's SyncTick with the tick it is due at, so a step's command is the next one in the log's
-order carrying the recorded (sent, limited) value at the round trip (due tick − step tick) of the
-step before; where that fails (a delay jump, a late command) it is searched ahead and the new
-round trip confirmed on the next steps. A command not on the bus (lost on the link, still on its
-way when the log ended) is not compared.
+sent. Each is compared with the DRIVE_CMD of the log that carried it, found as rig.runs.commands
+says; a command not on the bus (lost on the link, still on its way when the log ended) is not
+compared.
 
 A run with a controller restart has several segments (controller-1, -2, ...): each is replayed
 from a fresh controller, as its process started; a killed controller's record ends at its last
@@ -37,14 +34,14 @@ from __future__ import annotations
 import csv
 import math
 import tomllib
-from collections import defaultdict, deque
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controller.commander import THETA_REF, SetPointLimiter
+from controller.commander import SetPointLimiter
 from controller.core import ControllerCore
 from controller.fitting import APPLIED, FAILED, FIT_EVENTS, TAKEN
 from controller.gaps import MAX_COAST_TICKS, MAX_FILL_TICKS
@@ -55,12 +52,9 @@ from protocol.frames import TICK_STAMP_MODULO, FrameChecker, Layout, message, st
 from protocol.timing import TS_S
 from rig import config, defaults
 from rig.records import buslog, jsondoc, tickcsv
+from rig.runs.commands import CommandMatcher, holds_before
 
 EVENTS = (*FIT_EVENTS, REFERENCE)
-HALF_LSB_RAD = abs(THETA_REF.scale) / 2  # two set points within this are the same DBC value
-SEARCH_FRAMES = 4096  # how far ahead in the log a command is looked for at a new round trip
-CONFIRM_STEPS = 4  # a new round trip must carry at least all but one of the next steps' commands
-MAX_ROUND_TRIP_TICKS = TICK_STAMP_MODULO // 4
 STEP_COLUMNS = ("tick", "reference_rad", "theta_m_ref_sent_rad", "theta_m_rad", "gauge_nm",
                 "core_tick")
 DRIVE_CMD = message("DRIVE_CMD")
@@ -202,75 +196,6 @@ def full_ticks(ticks: np.ndarray, theta_m: np.ndarray, gauge: np.ndarray,
                          f"values in the bus log: not the same run")
     steps = (np.diff(ticks.astype(np.int64)) % TICK_STAMP_MODULO)
     return start + np.concatenate(([0], np.cumsum(steps)))
-
-
-# -- finding each step's command in the log -----------------------------------------------------
-
-class CommandMatcher:
-    """Finds the DRIVE_CMD of each step in the log's commands (``due`` tick, ``value`` [rad]),
-    in order (module docstring)."""
-
-    def __init__(self, due: np.ndarray, value: np.ndarray) -> None:
-        self.due, self.value = due, value
-        self._by_due: dict[int, list[int]] = defaultdict(list)
-        for j, d in enumerate(due.tolist()):
-            self._by_due[d].append(j)
-
-    def match(self, ticks: np.ndarray, sent: np.ndarray, after: int = -1
-              ) -> tuple[np.ndarray, np.ndarray]:
-        """For each step (full tick, value sent [rad]): the index of its command in the log (-1:
-        not on the bus) and the round trip [ticks] it was found at; ``after``: the last index
-        taken by an earlier segment."""
-        n = len(ticks)
-        index, trip = np.full(n, -1, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        offset: int | None = None
-        for i in range(n):
-            if sent[i] != sent[i]:
-                continue  # nothing sent
-            j = -1 if offset is None else self._at(int(ticks[i]) + offset, sent[i], after)
-            if j < 0:
-                j, found = self._search(ticks, sent, i, after)
-                offset = found if j >= 0 else offset
-            if j >= 0:
-                index[i], trip[i], after = j, offset, j
-        return index, trip
-
-    def _at(self, due: int, value: float, after: int) -> int:
-        for j in self._by_due.get(due, ()):
-            if j > after and abs(self.value[j] - value) <= HALF_LSB_RAD:
-                return j
-        return -1
-
-    def _search(self, ticks: np.ndarray, sent: np.ndarray, i: int, after: int) -> tuple[int, int]:
-        """The first command ahead with step i's value at a round trip the next steps confirm."""
-        lo = after + 1
-        window = self.value[lo:lo + SEARCH_FRAMES]
-        for j in (np.nonzero(np.abs(window - sent[i]) <= HALF_LSB_RAD)[0] + lo).tolist():
-            offset = int(self.due[j] - ticks[i])
-            if 0 <= offset <= MAX_ROUND_TRIP_TICKS and self._confirmed(ticks, sent, i, j, offset):
-                return j, offset
-        return -1, 0
-
-    def _confirmed(self, ticks: np.ndarray, sent: np.ndarray, i: int, j: int, offset: int
-                   ) -> bool:
-        nxt = range(i + 1, min(i + 1 + CONFIRM_STEPS, len(ticks)))
-        found = 0
-        for m in nxt:
-            k = self._at(int(ticks[m]) + offset, sent[m], j)
-            if k >= 0:
-                found, j = found + 1, k
-        return found >= len(nxt) - (1 if len(nxt) == CONFIRM_STEPS else 0)
-
-
-def holds_before(index: np.ndarray) -> dict[int, list[int]]:
-    """The log's commands between two steps' commands (held outputs, sent while the sensors were
-    stale) by the step they came before: {step: [command index, ...]}."""
-    out: dict[int, list[int]] = {}
-    matched = np.nonzero(index >= 0)[0]
-    for a, b in zip(matched[:-1], matched[1:], strict=True):
-        if index[b] > index[a] + 1:
-            out[int(b)] = list(range(int(index[a]) + 1, int(index[b])))
-    return out
 
 
 # -- the replay ---------------------------------------------------------------------------------
