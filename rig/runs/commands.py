@@ -47,7 +47,28 @@ class CommandMatcher:
                 offset = found if j >= 0 else offset
             if j >= 0:
                 index[i], trip[i], after = j, offset, j
+        self._claim_late(ticks, sent, index, trip)
         return index, trip
+
+    def _claim_late(self, ticks: np.ndarray, sent: np.ndarray, index: np.ndarray,
+                    trip: np.ndarray) -> None:
+        """Steps left without a command between two that have one, whose commands are in the
+        log between theirs with another due tick (late at the gateway, which restamps a late
+        command with a later tick): taken in order by value, so that they are compared as
+        steps, not as held outputs (holds_before)."""
+        matched = np.nonzero(index >= 0)[0]
+        for a, b in zip(matched[:-1].tolist(), matched[1:].tolist(), strict=True):
+            j, end = int(index[a]) + 1, int(index[b])
+            for i in range(a + 1, b):
+                if j >= end:
+                    break
+                if sent[i] != sent[i]:
+                    continue
+                k = j
+                while k < end and abs(self.value[k] - sent[i]) > HALF_LSB_RAD:
+                    k += 1
+                if k < end:
+                    index[i], trip[i], j = k, int(self.due[k] - ticks[i]), k + 1
 
     def _at(self, due: int, value: float, after: int) -> int:
         for j in self._by_due.get(due, ()):

@@ -72,6 +72,20 @@ def test_each_step_finds_its_command_past_holds_and_a_lost_one() -> None:
     assert holds_before(index) == {6: [5, 6]}
 
 
+def test_commands_restamped_late_are_their_steps_not_held_outputs() -> None:
+    """Steps 106 and 107 answered late: the gateway restamped their commands 500 ticks later
+    than the round trip, in the log between 105's and 108's. They are those steps' commands
+    (a held output would repeat 105's value), not held outputs and not lost."""
+    ticks = np.arange(100, 112)
+    sent = np.round(0.1 * (ticks - 99), 5)
+    due = ticks + ROUND_TRIP
+    due[6:8] += 500
+    index, trip = CommandMatcher(due, sent.copy()).match(ticks, sent)
+    assert index.tolist() == list(range(12))
+    assert trip.tolist() == [ROUND_TRIP] * 6 + [ROUND_TRIP + 500] * 2 + [ROUND_TRIP] * 4
+    assert holds_before(index) == {}
+
+
 def test_a_new_round_trip_is_found_and_confirmed() -> None:
     """A delay jump: the round trip grows by 50 ticks from step 20 on; the set points at rest
     repeat, so only the next steps' commands tell the new round trip."""
