@@ -33,6 +33,7 @@ from protocol.bus import OwnEchoFilter
 from protocol.frames import (
     NODE_STATES,
     TICK_STAMP_MODULO,
+    Checked,
     FrameChecker,
     FrameEncoder,
     message,
@@ -100,7 +101,7 @@ class ControllerNode:
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
         self._referenced = False
-        self.takeover = TakeOver.from_config(cfg, TS_S)
+        self.takeover = TakeOver.from_config(cfg, TS_S, core.supervisor.take_over_reference)
         self.gaps = TickGaps(core)
         self._last_sensor = self._last_sent = self._last_heartbeat = -math.inf
         self._t0 = time.monotonic()
@@ -145,10 +146,7 @@ class ControllerNode:
         n = 0
         while (frame := self.bus.recv(0.0)) is not None:
             n += 1
-            if not self.echo.is_echo(frame) and not frame.is_error_frame:
-                checked = self.checker.check(frame)
-                if checked.accepted and checked.name == "DRIVE_STATUS":
-                    self.commander.on_status(int(checked.signals["State"]))
+            self._check(frame)
         return n
 
     def snapshot(self) -> dict[str, Any]:
@@ -162,11 +160,21 @@ class ControllerNode:
 
     # -- frames ---------------------------------------------------------------------------------
 
-    def _handle(self, frame: can.Message, now: float) -> None:
+    def _check(self, frame: can.Message) -> Checked | None:
+        """``frame`` through the E2E and DBC checks (own echoes and error frames skipped); a
+        DRIVE_STATUS updates the drive state. The accepted frame, else None."""
         if self.echo.is_echo(frame) or frame.is_error_frame:
-            return
+            return None
         checked = self.checker.check(frame)
         if not checked.accepted:
+            return None
+        if checked.name == "DRIVE_STATUS":
+            self.commander.on_status(int(checked.signals["State"]))
+        return checked
+
+    def _handle(self, frame: can.Message, now: float) -> None:
+        checked = self._check(frame)
+        if checked is None:
             return
         sig = checked.signals
         if checked.name in ("ENCODER", "GAUGE"):
@@ -178,8 +186,6 @@ class ControllerNode:
                 self._step(tick, sample["ENCODER"], sample["GAUGE"], now)
             if len(self._pending) > 8:
                 self._pending.pop(min(self._pending))
-        elif checked.name == "DRIVE_STATUS":
-            self.commander.on_status(int(sig["State"]))
 
     def _step(self, tick: int, theta_m: float, gauge: float, now: float) -> None:
         """One controller step on the sensors of ``tick``; ticks that never came are filled
@@ -189,8 +195,6 @@ class ControllerNode:
             return  # an old pair arriving late: already coasted over
         r_operator = self._operator_reference()
         r = self.takeover.reference(r_operator, self.commander.engaged, theta_m)
-        if self.takeover.jumped:
-            self.core.supervisor.take_over_reference(r)
         self.gaps.before_step(tick, r, theta_m, gauge)
         tracking = self.takeover.tracking
         start = time.perf_counter_ns()

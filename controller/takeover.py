@@ -9,14 +9,15 @@ So the core *tracks* meanwhile (ControllerCore.track): its set point is θm, whe
 the arm, so that enabling moves nothing, and its model starts again at rest there at the first
 step with the drive engaged. From there the reference goes to the operator's by a quintic blend
 at ``speed_rad_s`` (an operator move of its own, which the supervisor identifies on); a gap below
-``step_below_rad`` is taken at once and the supervisor told (``jumped``), so that a few encoder
-LSB are not taken for an operator move (Supervisor.take_over_reference). Before the operator's
-first reference the arm is held where the controller found it. Angles [rad], Ts [s].
+``step_below_rad`` is taken at once and ``on_jump`` told (``jumped``): the supervisor's
+take_over_reference, so that a few encoder LSB are not taken for an operator move. Before the
+operator's first reference the arm is held where the controller found it. Angles [rad], Ts [s].
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 
@@ -29,14 +30,16 @@ class TakeOver:
     """``reference(r_operator, engaged, theta_m)`` per step -> the core's tip reference [rad];
     ``tracking``: the drive is not engaged (the core is to track, not step)."""
 
-    __slots__ = ("ts_s", "speed_rad_s", "step_below_rad", "value", "tracking", "jumped",
-                 "_following", "_from", "_k", "_n")
+    __slots__ = ("ts_s", "speed_rad_s", "step_below_rad", "on_jump", "value", "tracking",
+                 "jumped", "_following", "_from", "_k", "_n")
 
-    def __init__(self, ts_s: float, speed_rad_s: float, step_below_rad: float) -> None:
+    def __init__(self, ts_s: float, speed_rad_s: float, step_below_rad: float,
+                 on_jump: Callable[[float], None] | None = None) -> None:
         if not (ts_s > 0.0 and speed_rad_s > 0.0 and step_below_rad >= 0.0):
             raise ValueError(f"takeover: ts_s = {ts_s}, speed_rad_s = {speed_rad_s} must be > 0 "
                              f"and step_below_rad = {step_below_rad} >= 0")
         self.ts_s, self.speed_rad_s, self.step_below_rad = ts_s, speed_rad_s, step_below_rad
+        self.on_jump = on_jump  # called with the reference jumped to
         self.value = math.nan  # the reference the core works to
         self.tracking = True
         self.jumped = False  # this step's reference jumped to the operator's (a small gap)
@@ -45,11 +48,12 @@ class TakeOver:
         self._k = self._n = 0  # blend: steps done, steps in all (0: none)
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any], ts_s: float) -> TakeOver:
+    def from_config(cls, cfg: dict[str, Any], ts_s: float,
+                    on_jump: Callable[[float], None] | None = None) -> TakeOver:
         """hil.toml controller.takeover_speed_rad_s; the gap taken at once is the supervisor's
         smallest motor excursion of a move (supervisor.min_motor_excursion_rad)."""
         return cls(ts_s, float(cfg["controller"]["takeover_speed_rad_s"]),
-                   float(cfg["supervisor"]["min_motor_excursion_rad"]))
+                   float(cfg["supervisor"]["min_motor_excursion_rad"]), on_jump)
 
     def reference(self, r_operator: float | None, engaged: bool, theta_m_rad: float) -> float:
         """This step's core reference [rad] from the operator's (None: none yet), whether the
@@ -76,6 +80,8 @@ class TakeOver:
                 return self.value
             self._n = 0
         self.value = r_operator
+        if self.jumped and self.on_jump is not None:
+            self.on_jump(r_operator)
         return r_operator
 
     def _begin(self, start_rad: float, target_rad: float) -> None:

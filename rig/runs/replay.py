@@ -253,7 +253,7 @@ class SegmentReplay:
         self.core = ControllerCore.from_config(cfg, inline_fit=inline)
         self.sup = self.core.supervisor
         self.limiter = SetPointLimiter.from_config(cfg, TS_S)
-        self.takeover = TakeOver.from_config(cfg, TS_S)
+        self.takeover = TakeOver.from_config(cfg, TS_S, self.sup.take_over_reference)
         self._referenced = False
         self._result: Any = None
         self._events: deque[tuple[int, str]] = deque()
@@ -271,7 +271,8 @@ class SegmentReplay:
         for i, k in enumerate(ticks.tolist()):
             theta, gauge = self._sensors(bus, k, s, i, out)
             self._between()
-            r = self._reference(float(s["reference_rad"][i]), bool(engaged[i]), theta)
+            r_operator = float(s["reference_rad"][i]) if self._referenced else None
+            r = self.takeover.reference(r_operator, bool(engaged[i]), theta)  # as the node does
             for n, j in enumerate(holds.get(i, ()), start=1):  # held outputs since the last step
                 u = self._send(int(last[0]) + n, self.core.hold())
                 out.add(seg.name, int(last[0]) + n, int(bus.due[j]), u, float(bus.value[j]), True)
@@ -296,13 +297,6 @@ class SegmentReplay:
         logged = bus.sensors.get(k)
         out.sensor_mismatches += logged != recorded
         return logged or recorded
-
-    def _reference(self, recorded: float, engaged: bool, theta_m: float) -> float:
-        """The core's reference of this step, as controller.node takes it over."""
-        r = self.takeover.reference(recorded if self._referenced else None, engaged, theta_m)
-        if self.takeover.jumped:
-            self.sup.take_over_reference(r)
-        return r
 
     def _between(self) -> None:
         """The recorded events up to this core tick, in their order."""

@@ -52,10 +52,12 @@ def test_engaging_blends_from_the_arm_to_the_operator_without_a_step(start: floa
 
 
 def test_a_small_gap_is_taken_at_once_and_told() -> None:
-    t = takeover()
+    told: list[float] = []
+    t = TakeOver(TS_S, SPEED, SMALL, told.append)
     t.reference(None, False, 0.001)
     assert t.reference(0.0, True, 0.001) == 0.0 and t.jumped
     assert t.reference(0.0, True, 0.001) == 0.0 and not t.jumped
+    assert told == [0.0], "told once, with the reference jumped to"
 
 
 def test_engaged_before_the_first_reference_holds_then_blends_into_it() -> None:
