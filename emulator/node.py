@@ -38,6 +38,11 @@ COUNTERS = ("sent", "received", "dropped", "too_early", "lost_frames")
 """The snapshot's entries that count (a later snapshot less an earlier is what came between)."""
 
 
+def own_frame_ids() -> frozenset[int]:
+    """The ids of the frames the emulator sends (it skips them when its bus loops them back)."""
+    return frozenset(message(n).frame_id for n in OWN_FRAMES)
+
+
 class EmulatorNode:
     """Runs the rig's emulated devices on ``bus`` until ``stop()`` or ``duration_s``."""
 
@@ -60,7 +65,7 @@ class EmulatorNode:
         self._power_on()
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
-        self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
+        self.echo = OwnEchoFilter(own_frame_ids())
         self.clock = clock or RigClock(TS_S, cfg["timing"]["late_threshold_s"],
                                        cfg["timing"]["spin_s"])
         self.sent: Counter[str] = Counter()

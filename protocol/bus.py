@@ -1,8 +1,9 @@
 """Opening the rig's CAN bus from the [bus] section of hil.toml (DESIGN.md §3).
 
 udp_multicast (default, multi-process without kernel CAN; buses are separated only by *port*, and a
-bus hears its own frames), socketcan (e.g. vcan0) or virtual (one process). Nodes that hear their
-own frames skip the ids they send (see ``OwnEchoFilter``).
+bus hears its own frames: protocol.udpbus drops the ids a node names as its own unread),
+socketcan (e.g. vcan0) or virtual (one process). Nodes that hear their own frames skip the ids
+they send (see ``OwnEchoFilter``).
 """
 
 from __future__ import annotations
@@ -11,25 +12,30 @@ import errno
 import gc
 import logging
 import os
+from collections.abc import Iterable
 from typing import Any
 
 import can
 
 from protocol.errors import LinkError
+from protocol.udpbus import RigUdpBus
 
 NO_ROUTE = (errno.ENODEV, errno.ENETUNREACH, errno.EADDRNOTAVAIL)
 
 
-def open_bus(bus_cfg: dict[str, Any]) -> can.BusABC:
+def open_bus(bus_cfg: dict[str, Any], own_ids: Iterable[int] = ()) -> can.BusABC:
     """A python-can bus for ``bus_cfg`` = {interface, channel, port, bitrate}; raises LinkError
-    (one line, with what to do where it is known) when the backend cannot open it."""
+    (one line, with what to do where it is known) when the backend cannot open it. ``own_ids``:
+    the ids only this node sends, which a udp_multicast bus then drops unread when they loop
+    back (protocol.udpbus); a node still filters its echoes itself (``OwnEchoFilter``), for the
+    other interfaces."""
     interface = bus_cfg["interface"]
     channel = bus_cfg["channel"]
     quiet = logging.getLogger("can.bus")  # the half-built bus's "not properly shut down"
     was_disabled, quiet.disabled = quiet.disabled, True
     try:
         try:
-            return _open(interface, channel, bus_cfg)
+            return _open(interface, channel, bus_cfg, own_ids)
         except (can.CanError, OSError) as err:
             hint = _hint(interface, channel, err)
             message = f"bus: cannot open {interface} {channel}: {err}{hint}"
@@ -39,10 +45,10 @@ def open_bus(bus_cfg: dict[str, Any]) -> can.BusABC:
     raise LinkError(message)
 
 
-def _open(interface: str, channel: str, bus_cfg: dict[str, Any]) -> can.BusABC:
+def _open(interface: str, channel: str, bus_cfg: dict[str, Any],
+          own_ids: Iterable[int]) -> can.BusABC:
     if interface == "udp_multicast":
-        return can.Bus(interface="udp_multicast", channel=channel, port=bus_cfg["port"],
-                       fd=False)
+        return RigUdpBus(channel=channel, port=bus_cfg["port"], skip_ids=own_ids, fd=False)
     if interface == "socketcan":
         return can.Bus(interface="socketcan", channel=channel)
     if interface == "virtual":

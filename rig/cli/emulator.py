@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from emulator.node import EmulatorNode
+from emulator.node import EmulatorNode, own_frame_ids
 from emulator.truth import TruthRow
 from protocol.bus import open_bus
 from protocol.errors import InputError
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration = {args.duration}: must be > 0")
     tuned = tune_for_realtime(cfg["timing"]["realtime_priority"])
-    bus = open_bus(cfg["bus"])
+    bus = open_bus(cfg["bus"], own_ids=own_frame_ids())
     live = None if args.quiet else (lambda snap: print(format_emulator_line(snap), flush=True))
     truth = TickCsvWriter(args.trace, TruthRow._fields) if args.trace else None
     node = EmulatorNode(cfg, bus, truth.write if truth else None, on_second=live)
