@@ -7,6 +7,7 @@ out_of_range, and counts each class. Signal values are in the DBC's units (rad, 
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
@@ -45,7 +46,7 @@ class Layout:
     reference (tests/protocol compare the two on every message) and reports errors.
     """
 
-    __slots__ = ("message", "fields")
+    __slots__ = ("message", "fields", "zeros", "bounds")
 
     def __init__(self, msg: Message) -> None:
         self.message = msg
@@ -55,11 +56,25 @@ class Layout:
                 raise ValueError(f"{msg.name}.{sig.name}: only little-endian integer signals")
             self.fields.append((sig.name, sig.start, (1 << sig.length) - 1, sig.length,
                                 sig.is_signed, sig.scale, sig.offset, sig.minimum, sig.maximum))
+        self.zeros = {sig.name: 0 for sig in msg.signals}
+        half = {sig.name: abs(sig.scale) / 2 for sig in msg.signals}
+        self.bounds = tuple((sig.name, -math.inf if sig.minimum is None else sig.minimum
+                             - half[sig.name], math.inf if sig.maximum is None else sig.maximum
+                             + half[sig.name]) for sig in msg.signals)
 
     @staticmethod
     @cache
     def of(frame_id: int) -> Layout:
         return Layout(database().get_message_by_frame_id(frame_id))
+
+    @staticmethod
+    @cache
+    def named(name: str) -> Layout:
+        return Layout.of(message(name).frame_id)
+
+    def in_range(self, signals: dict[str, float]) -> bool:
+        """Every decoded value within its DBC range, give or take half a step of its scale."""
+        return all(lo <= signals[name] <= hi for name, lo, hi in self.bounds)
 
     def encode(self, values: dict[str, float]) -> bytearray:
         """Pack ``values`` (every signal, DBC units); ValueError names a value out of range."""
@@ -103,14 +118,13 @@ class FrameEncoder:
 
     def encode(self, name: str, **signals: float) -> can.Message:
         """A protected ``can.Message`` of frame ``name``; out-of-range values raise ValueError."""
-        msg = message(name)
-        counter = self._counters.get(msg.frame_id, -1) + 1
-        self._counters[msg.frame_id] = counter % e2e.COUNTER_MODULO
-        values = {sig.name: 0 for sig in msg.signals}
-        values.update(signals)
-        data = Layout.of(msg.frame_id).encode(values)
-        e2e.protect(data, msg.frame_id, self._counters[msg.frame_id])
-        return can.Message(arbitration_id=msg.frame_id, data=data, is_extended_id=False)
+        layout = Layout.named(name)
+        frame_id = layout.message.frame_id
+        counter = (self._counters.get(frame_id, -1) + 1) % e2e.COUNTER_MODULO
+        self._counters[frame_id] = counter
+        data = layout.encode({**layout.zeros, **signals})
+        e2e.protect(data, frame_id, counter)
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
 
 
 @dataclass(frozen=True)
@@ -150,16 +164,17 @@ class FrameChecker:
 
     def _classify(self, frame: can.Message) -> Checked:
         try:
-            msg = database().get_message_by_frame_id(frame.arbitration_id)
+            layout = Layout.of(frame.arbitration_id)
         except KeyError:
             return Checked("unknown_id")
+        msg = layout.message
         if frame.is_extended_id or frame.dlc != msg.length:
             return Checked("wrong_length", msg.name)
         data = bytes(frame.data)
         if not e2e.crc_ok(data, msg.frame_id):
             return Checked("bad_crc", msg.name)
-        signals = Layout.of(msg.frame_id).decode(data)
-        if not _in_range(msg, signals):
+        signals = layout.decode(data)
+        if not layout.in_range(signals):
             return Checked("out_of_range", msg.name)
         tracker = self._trackers.setdefault(msg.frame_id, e2e.CounterTracker(self._max_delta))
         verdict, lost = tracker.step(int(signals["Counter"]))
@@ -171,16 +186,6 @@ class FrameChecker:
             self._trackers.clear()
         else:
             self._trackers.pop(frame_id, None)
-
-
-def _in_range(msg: Message, signals: dict[str, float]) -> bool:
-    for sig in msg.signals:
-        value = signals[sig.name]
-        if sig.minimum is not None and value < sig.minimum - abs(sig.scale) / 2:
-            return False
-        if sig.maximum is not None and value > sig.maximum + abs(sig.scale) / 2:
-            return False
-    return True
 
 
 def cycle_time_s(name: str) -> float:
@@ -245,7 +250,7 @@ def restamp(frame: can.Message, stamp: int) -> int | None:
         return None
     layout = Layout.of(msg.frame_id)
     values = layout.decode(data)
-    if not _in_range(msg, values):
+    if not layout.in_range(values):
         return None
     before = int(values[sig]) % TICK_STAMP_MODULO
     values[sig] = stamp % TICK_STAMP_MODULO
