@@ -68,8 +68,14 @@ class Reference:
 
 
 def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
-    """The rig's bus: the local one at the rig site, through the Zenoh link at the console's."""
-    return open_bus(cfg["bus"]) if site == "rig" else open_link_bus(cfg)
+    """The rig's bus: the local one at the rig site (its own frames dropped unread when they
+    loop back), through the Zenoh link at the console's."""
+    if site != "rig":
+        return open_link_bus(cfg)
+    from controller.node import OWN_FRAMES
+    from protocol.frames import message
+
+    return open_bus(cfg["bus"], own_ids={message(name).frame_id for name in OWN_FRAMES})
 
 
 def run(args: argparse.Namespace) -> int:
