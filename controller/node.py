@@ -28,6 +28,7 @@ from controller.commander import DriveCommander, SetPointLimiter
 from controller.core import ControllerCore
 from controller.fitting import FitRunner
 from controller.gaps import TickGaps
+from controller.outbox import Outbox
 from controller.takeover import TakeOver
 from protocol.bus import OwnEchoFilter
 from protocol.frames import (
@@ -98,6 +99,7 @@ class ControllerNode:
         self.limiter = SetPointLimiter.from_config(cfg, TS_S)
         self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"], record_event)
         self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
+        self.outbox = Outbox(bus)
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0
         self._referenced = False
@@ -128,6 +130,7 @@ class ControllerNode:
                 now = time.monotonic()
                 if frame is not None:
                     self._handle(frame, now)
+                    self.outbox.caught_up()
                 self.fits.poll()
                 if on_ready is not None and (self.fits.ready or now >= ready_by):
                     self.dropped_at_start += self._drop_backlog()
@@ -136,6 +139,7 @@ class ControllerNode:
                 self._keep_alive(now, idle=frame is None
                                  or frame.arbitration_id not in SENSOR_FRAME_IDS)
         finally:
+            self.outbox.flush()
             self.fits.close()
 
     def _drop_backlog(self) -> int:
@@ -152,6 +156,8 @@ class ControllerNode:
     def snapshot(self) -> dict[str, Any]:
         return {"steps": self.steps, "dropped_at_start": self.dropped_at_start,
                 "stale_sends": self.stale_sends, "saturated": self.limiter.saturated,
+                "batched_sends": {"samples": self.outbox.batches,
+                                  "frames": self.outbox.held_frames},
                 "coasted_ticks": self.gaps.coasted, "filled_ticks": self.gaps.filled,
                 "received": dict(self.checker.counts), "lost_frames": self.checker.lost_frames,
                 "drive_state": self.commander.drive_state, "fit": self.fits.stats(),
@@ -237,8 +243,8 @@ class ControllerNode:
                 self._send(held, now, self.gaps.last_tick + self._holds_since_step)
         if now - self._last_heartbeat >= HEARTBEAT_PERIOD_S:
             self._last_heartbeat = now
-            self.bus.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,
-                                             UptimeMs=round((now - self._t0) * 1000)))
+            self.outbox.send(self.frames.encode("HEARTBEAT_CONTROLLER", NodeState=RUNNING,
+                                                UptimeMs=round((now - self._t0) * 1000)))
 
     def _send(self, u: float, now: float, stamp: int) -> float:
         """Send set point ``u`` [rad] stamped with the SYNC tick it answers (``stamp``): the
@@ -248,8 +254,9 @@ class ControllerNode:
             return u
         u = self.limiter.limit(stamp, u)
         enable, reset = self.commander.bits()
-        self.bus.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
-                                         FaultReset=int(reset), SyncTick=stamp % TICK_STAMP_MODULO))
+        self.outbox.send(self.frames.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(enable),
+                                            FaultReset=int(reset),
+                                            SyncTick=stamp % TICK_STAMP_MODULO))
         self._last_sent = now
         return u
 

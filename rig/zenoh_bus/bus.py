@@ -21,6 +21,7 @@ import os
 import queue
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -171,20 +172,30 @@ class ZenohBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Publish ``msg`` as one sample right away (``timeout`` is not used: the publisher
         blocks only while Zenoh's queue is full)."""
+        self.send_batch([msg])
+
+    def send_batch(self, msgs: Sequence[can.Message]) -> None:
+        """Publish ``msgs`` as one sample, in order (one put for a node's backlog of steps)."""
         if self._is_shutdown:
             raise can.CanOperationError("zenoh: bus is shut down")
         t_src = time.time()
         with self._tx_lock:
-            payload = encode_batch(self._seq, [msg], t_src)
+            payload = encode_batch(self._seq, list(msgs), t_src)
             self._seq += 1
             self._publisher.put(payload)
-            self.frames_sent += 1
+            self.frames_sent += len(msgs)
         if self._receive_own:
-            own = can.Message(timestamp=t_src, arbitration_id=msg.arbitration_id, data=msg.data,
-                              dlc=msg.dlc, is_extended_id=msg.is_extended_id,
-                              is_remote_frame=msg.is_remote_frame, is_rx=False,
-                              channel=self.keys.channel, check=False)
-            self._rx.put(own)
+            for msg in msgs:
+                self._rx.put(can.Message(
+                    timestamp=t_src, arbitration_id=msg.arbitration_id, data=msg.data,
+                    dlc=msg.dlc, is_extended_id=msg.is_extended_id,
+                    is_remote_frame=msg.is_remote_frame, is_rx=False, channel=self.keys.channel,
+                    check=False))
+
+    @property
+    def queued(self) -> int:
+        """Frames received and not yet read."""
+        return self._rx.qsize()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:
