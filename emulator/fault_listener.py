@@ -30,6 +30,8 @@ from protocol.live import LiveSummary
 from protocol.security import LinkSecurity
 from protocol.sessions import direct_callback, open_session
 
+CLOSE_WAIT_S = 3.0
+
 
 class FaultListener:
     """Feeds faults from Zenoh into ``node`` and acknowledges them."""
@@ -53,11 +55,15 @@ class FaultListener:
         self._thread.start()
         return self
 
-    def close(self) -> None:
-        """Stop acknowledging, undeclare and close the session."""
+    def close(self) -> bool:
+        """Stop acknowledging, undeclare and close the session; False when the listener thread
+        is still inside Zenoh after CLOSE_WAIT_S (e.g. its gateway went first, on a loaded
+        host): the process must then leave without finalizing the interpreter (rig.cli.emulator),
+        which would end that thread inside Zenoh's native code and abort the process."""
         self._closed = True
         self._acks.put(None)
-        self._thread.join(1.0)
+        self._thread.join(CLOSE_WAIT_S)
+        return not self._thread.is_alive()
 
     # -- listener thread --------------------------------------------------------------------------
 

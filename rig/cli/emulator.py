@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -52,11 +54,12 @@ def run(args: argparse.Namespace) -> int:
         bus_cfg = cfg["bus"]
         print(f"emulator on {bus_cfg['interface']} {bus_cfg['channel']}:{bus_cfg['port']} "
               f"({', '.join(tuned) or 'default scheduling'}); Ctrl-C stops", flush=True)
+    closed = True
     try:
         node.run(args.duration)
     finally:
         if faults:
-            faults.close()
+            closed = faults.close()
         if truth:
             truth.close()
         bus.shutdown()
@@ -65,4 +68,9 @@ def run(args: argparse.Namespace) -> int:
             Path(args.summary).write_text(json.dumps(snapshot, indent=1))
     if not args.quiet:
         print_emulator_summary(snapshot)
+    if not closed:
+        print("emulator: its Zenoh session did not close in time; leaving without it",
+              file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(0)
     return 0
