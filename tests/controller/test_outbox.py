@@ -30,7 +30,8 @@ def link():
     rig = ZenohBus(channel="hil/outbox", endpoint=endpoint, side="rig", config=None,
                    connect_timeout_s=5.0)
     console = ZenohBus(channel="hil/outbox", endpoint=endpoint, config=None,
-                       connect_timeout_s=5.0)
+                       connect_timeout_s=5.0)  # waits until the rig side hears it
+    assert rig._await_match(5.0), "the console's subscriber reaches the rig side"
     yield rig, console
     console.shutdown()
     rig.shutdown()

@@ -26,6 +26,7 @@ from rig import config, docs, scenario
 from rig.docs import contract, scenarios
 from rig.runs.evaluate import evaluate_sil
 from rig.runs.sil import simulate
+from tests.conftest import realtime
 
 SCENARIOS, CONTRACT = docs.DOCS / "scenarios.md", docs.DOCS / "controller-under-test.md"
 RUN_GENERATOR = "docs/ is out of date: run `python -m rig.docs` and commit the result"
@@ -187,6 +188,8 @@ def _example_controller() -> type:
     return scope["PassThrough"]
 
 
+@realtime("two threads of one process answer within a 2 ms tick: a loaded host (CI's parallel "
+          "half) delays the answer a tick")
 def test_the_example_external_controller_enables_and_drives_the_emulated_drive():
     """At the rig site (one virtual bus, no link): the drive enables on its first command, takes
     every frame, applies r, and applies the answer to tick s at tick s + 1."""
