@@ -42,6 +42,8 @@ from protocol.frames import (
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
 
 OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
+OWN_IDS = frozenset(message(n).frame_id for n in OWN_FRAMES)
+"""The ids of the frames the controller sends (it skips them when its bus loops them back)."""
 RUNNING = NODE_STATES["RUNNING"]
 SENSOR_FRAME_IDS = frozenset(message(n).frame_id for n in ("ENCODER", "GAUGE"))
 TELEMETRY_EVERY = 10
@@ -98,7 +100,7 @@ class ControllerNode:
         self.commander = DriveCommander()
         self.limiter = SetPointLimiter.from_config(cfg, TS_S)
         self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"], record_event)
-        self.echo = OwnEchoFilter({message(n).frame_id for n in OWN_FRAMES})
+        self.echo = OwnEchoFilter(OWN_IDS)
         self.outbox = Outbox(bus)
         self._pending: dict[int, dict[str, float]] = {}
         self._holds_since_step = 0

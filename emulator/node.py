@@ -31,16 +31,13 @@ from protocol.live import mark_of, since
 from protocol.timing import DRIVE_STATUS_PERIOD_S, HEARTBEAT_PERIOD_S, TS_S, ticks
 
 OWN_FRAMES = ("SYNC", "ENCODER", "GAUGE", "DRIVE_STATUS", "HEARTBEAT_EMULATOR")
+OWN_IDS = frozenset(message(n).frame_id for n in OWN_FRAMES)
+"""The ids of the frames the emulator sends (it skips them when its bus loops them back)."""
 RUNNING = NODE_STATES["RUNNING"]
 STATUS_EVERY, HEARTBEAT_EVERY = ticks(DRIVE_STATUS_PERIOD_S), ticks(HEARTBEAT_PERIOD_S)
 SECOND = ticks(1.0)
 COUNTERS = ("sent", "received", "dropped", "too_early", "lost_frames")
 """The snapshot's entries that count (a later snapshot less an earlier is what came between)."""
-
-
-def own_frame_ids() -> frozenset[int]:
-    """The ids of the frames the emulator sends (it skips them when its bus loops them back)."""
-    return frozenset(message(n).frame_id for n in OWN_FRAMES)
 
 
 class EmulatorNode:
@@ -65,7 +62,7 @@ class EmulatorNode:
         self._power_on()
         self.frames = FrameEncoder()
         self.checker = FrameChecker()
-        self.echo = OwnEchoFilter(own_frame_ids())
+        self.echo = OwnEchoFilter(OWN_IDS)
         self.clock = clock or RigClock(TS_S, cfg["timing"]["late_threshold_s"],
                                        cfg["timing"]["spin_s"])
         self.sent: Counter[str] = Counter()

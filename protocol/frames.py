@@ -15,7 +15,7 @@ from pathlib import Path
 
 import can
 import cantools
-from cantools.database.can import Database, Message
+from cantools.database.can import Database, Message, Signal
 
 from protocol import e2e
 
@@ -57,10 +57,7 @@ class Layout:
             self.fields.append((sig.name, sig.start, (1 << sig.length) - 1, sig.length,
                                 sig.is_signed, sig.scale, sig.offset, sig.minimum, sig.maximum))
         self.zeros = {sig.name: 0 for sig in msg.signals}
-        half = {sig.name: abs(sig.scale) / 2 for sig in msg.signals}
-        self.bounds = tuple((sig.name, -math.inf if sig.minimum is None else sig.minimum
-                             - half[sig.name], math.inf if sig.maximum is None else sig.maximum
-                             + half[sig.name]) for sig in msg.signals)
+        self.bounds = tuple(_bounds(sig) for sig in msg.signals)
 
     @staticmethod
     @cache
@@ -186,6 +183,15 @@ class FrameChecker:
             self._trackers.clear()
         else:
             self._trackers.pop(frame_id, None)
+
+
+def _bounds(sig: Signal) -> tuple[str, float, float]:
+    """(name, lowest, highest) value a decoded ``sig`` may take: its DBC range widened by half a
+    step of its scale (no bound: infinite)."""
+    half = abs(sig.scale) / 2
+    lo = -math.inf if sig.minimum is None else sig.minimum - half
+    hi = math.inf if sig.maximum is None else sig.maximum + half
+    return sig.name, lo, hi
 
 
 def cycle_time_s(name: str) -> float:

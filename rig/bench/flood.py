@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from controller.commander import DriveCommander
-from emulator.node import OWN_FRAMES
+from emulator.node import OWN_IDS
 from protocol.bus import open_bus
 from protocol.frames import TICK_STAMP_MODULO, FrameChecker, FrameEncoder, message
 from rig import config
@@ -32,7 +32,6 @@ from rig.bench.fuzz import Fuzzer
 from rig.records import tickcsv
 
 SYNC_ID, STATUS_ID = message("SYNC").frame_id, message("DRIVE_STATUS").frame_id
-EMULATOR_IDS = {message(name).frame_id for name in OWN_FRAMES}
 SETTLE_S = 1.0  # before the flood and after it, inside the emulator's run
 
 
@@ -133,7 +132,7 @@ def _flood(bus: Any, fuzzer: Fuzzer, peer: _Peer, frames: int, rate: float) -> d
             frame = fuzzer.frame(peer.tick)[1]
             bus.send(frame)
             sent += 1
-            own += frame.arbitration_id in EMULATOR_IDS
+            own += frame.arbitration_id in OWN_IDS
         time.sleep(0.001)
     return {"sent": sent, "own_ids": own}
 

@@ -72,10 +72,9 @@ def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
     loop back), through the Zenoh link at the console's."""
     if site != "rig":
         return open_link_bus(cfg)
-    from controller.node import OWN_FRAMES
-    from protocol.frames import message
+    from controller.node import OWN_IDS
 
-    return open_bus(cfg["bus"], own_ids={message(name).frame_id for name in OWN_FRAMES})
+    return open_bus(cfg["bus"], own_ids=OWN_IDS)
 
 
 def run(args: argparse.Namespace) -> int:

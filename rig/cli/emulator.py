@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from emulator.node import EmulatorNode, own_frame_ids
+from emulator.node import OWN_IDS, EmulatorNode
 from emulator.truth import TruthRow
 from protocol.bus import open_bus
 from protocol.errors import InputError
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration = {args.duration}: must be > 0")
     tuned = tune_for_realtime(cfg["timing"]["realtime_priority"])
-    bus = open_bus(cfg["bus"], own_ids=own_frame_ids())
+    bus = open_bus(cfg["bus"], own_ids=OWN_IDS)
     live = None if args.quiet else (lambda snap: print(format_emulator_line(snap), flush=True))
     truth = TickCsvWriter(args.trace, TruthRow._fields) if args.trace else None
     node = EmulatorNode(cfg, bus, truth.write if truth else None, on_second=live)
