@@ -99,9 +99,11 @@ def test_a_bus_without_send_batch_gets_each_frame_at_once():
 
 def test_a_node_fed_a_burst_of_ticks_answers_each_in_fewer_samples(link):
     """The rig side sends 200 ticks of sensors as fast as it can (the node falls behind): every
-    tick gets its DRIVE_CMD, stamped with it, in order, and they come in fewer samples."""
+    tick gets its DRIVE_CMD, stamped with it, in order, and they come in fewer samples. The
+    sensors never count as stale here: a held output (a loaded host pausing this test's sender
+    for more than ``timing.sensor_stale_s``) would add a command of its own."""
     rig, console = link
-    cfg = load_cfg(estimator__fit_runner="inline")
+    cfg = load_cfg(estimator__fit_runner="inline", timing__sensor_stale_s=10.0)
     node = ControllerNode(cfg, console, ControllerCore.from_config(cfg), reference=lambda: 0.0)
     node.commander.on_status(ENABLED)
     runner = threading.Thread(target=node.run, kwargs={"duration_s": 8.0}, daemon=True)
@@ -118,6 +120,7 @@ def test_a_node_fed_a_burst_of_ticks_answers_each_in_fewer_samples(link):
             stamps.append(int(checker.check(msg).signals["SyncTick"]))
     node.stop()
     runner.join(5.0)
+    assert node.stale_sends == 0
     assert stamps == list(ticks)
     assert checker.counts["ok"] == len(ticks)
     assert node.outbox.batches > 0
