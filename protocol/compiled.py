@@ -48,8 +48,8 @@ MODULES = (  # the per-tick code of SIL, the emulator and the controller
     "controller.sentinel", "controller.estimator_frequency", "controller.estimator_delay.exact",
     "controller.estimator_delay.fit", "controller.estimator_delay.pade",
     *(f"controller.supervisor.{name}" for name in (
-        "supervisor", "tau", "omega", "rest", "modes", "error_detector", "readings", "settings",
-        "history", "retune")),
+        "supervisor", "tau", "omega", "rest", "modes", "error_detector", "monitor", "readings",
+        "settings", "history", "retune")),
 )
 EXTENSION = importlib.machinery.EXTENSION_SUFFIXES[0]
 COMPLETE = "complete"  # a build's marker: its toolchain line, written once it passed the check

@@ -155,6 +155,10 @@ RULES: dict[str, tuple[type, Any]] = {
     "supervisor.error_min_motor_excursion_rad": (float, NONNEG),
     "supervisor.error_fit_max_rel_residual": (float, (1e-4, 1.0)),
     "supervisor.error_fit_reference_ratio": (float, (1.0, 1000.0)),
+    "supervisor.error_fit_min_contrast": (float, (0.0, 100.0)),
+    "supervisor.monitor_rms_rad": (float, (0.0, 1.0)),
+    "supervisor.monitor_every_s": (float, (0.002, 10.0)),
+    "supervisor.monitor_window_s": (float, (0.1, 5.0)),
     "supervisor.error_provisional_kd_factor": (float, FRACTION),
 }
 RULES.update({kind.config_key: (float, (kind.low, kind.high)) for kind in FAULTS.values()

@@ -70,9 +70,11 @@ class DelayEstimator(Protocol):
     def start_from_history(
         self, ref: Sequence[float], meas: Sequence[float], score_from: int,
         max_rel_residual: float | None = None, reference: tuple[float, float] | None = None,
+        min_contrast: float = 0.0,
     ) -> None:
         """Restart from stored samples (θm* [rad], θm [rad]) instead of rest (MATH.md §9.5),
-        scoring those from ``score_from`` on; only when ``starts_from_history``."""
+        scoring those from ``score_from`` on (fits below ``min_contrast`` are ambiguous: invalid);
+        only when ``starts_from_history``."""
 
 
 def make_delay_estimator(

@@ -74,6 +74,7 @@ class ExactDelayEstimator:
         self._first_moving: int | None = None
         self._score_from = 0
         self._reference: tuple[float, float] | None = None
+        self._min_contrast = 0.0
         self.max_rel_residual = self._max_rel_default
         self.fit_durations_s.clear()
         self.excited = False
@@ -83,6 +84,7 @@ class ExactDelayEstimator:
     def start_from_history(
         self, ref: Sequence[float], meas: Sequence[float], score_from: int,
         max_rel_residual: float | None = None, reference: tuple[float, float] | None = None,
+        min_contrast: float = 0.0,
     ) -> None:
         """Restart (as :meth:`reset`, μ0 kept) from stored samples (θm* [rad], θm [rad]) instead
         of rest (MATH.md §9.5): samples before ``score_from`` (which may lie beyond the history,
@@ -90,12 +92,15 @@ class ExactDelayEstimator:
         offset and initial motor response. Give at least τ_max of history before
         ``score_from`` (plus ~5μ, the memory of M_μ).
         ``max_rel_residual`` replaces the residual gate until the next reset; the fits also report
-        the relative residual of ``reference`` = (τ, μ) [s] (e.g. the model in use)."""
+        the relative residual of ``reference`` = (τ, μ) [s] (e.g. the model in use), and a fit
+        whose delay contrast (:func:`controller.estimator_delay.fit.delay_contrast`) is below
+        ``min_contrast`` is invalid (0: not checked)."""
         if len(ref) != len(meas) or len(ref) == 0 or score_from < 1:
             raise ValueError("start_from_history: equal, non-empty histories and score_from >= 1")
         self.reset()
         self._score_from = score_from
         self._reference = reference
+        self._min_contrast = min_contrast
         if max_rel_residual is not None:
             self.max_rel_residual = max_rel_residual
         for r, m in zip(ref, meas, strict=True):
@@ -133,7 +138,7 @@ class ExactDelayEstimator:
             moving = len(y) - (self._first_moving or 0)
         problem = OeProblem(u, y, s, self._p, self.mu0, self.ts, self.tau_max,
                             self.max_rel_residual, self.noise_var * moving,
-                            self.input_hold == "zoh", self._reference)
+                            self.input_hold == "zoh", self._reference, self._min_contrast)
         return problem.solve
 
     def apply(self, outcome: FitOutcome) -> DelayEstimate:

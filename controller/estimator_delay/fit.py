@@ -28,6 +28,8 @@ from scipy.signal import lfilter
 MU_BOUNDS_S = (0.002, 0.2)
 LM_MAX_ITERATIONS = 30
 LM_STEP_TOL = 1e-3  # stop when a step moves each parameter by < 0.1 % of its difference step
+SEPARATION_S = 0.05
+"""Two residual minima closer than this [s] are one delay (a few μ: M_μ's own smearing)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +57,8 @@ INVALID = DelayEstimate(math.nan, math.nan, False)
 class FitOutcome:
     """One delay fit: the estimate, the warm start for the next fit (None: re-grid), the
     relative residual (nan: none), the fit duration [s] and the relative residual of the
-    reference model (nan without one); ``excited`` False: no fit ran (before motor onset)."""
+    reference model (nan without one); ``excited`` False: no fit ran (before motor onset);
+    ``contrast``: that of :func:`delay_contrast` (inf: not taken)."""
 
     estimate: DelayEstimate
     warm: tuple[float, float] | None
@@ -63,6 +66,7 @@ class FitOutcome:
     duration_s: float
     reference_rel: float = math.nan
     excited: bool = True
+    contrast: float = math.inf  # of a fit from stored samples with a contrast gate
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         return _by_fields(self)
@@ -134,12 +138,12 @@ def _project(q: np.ndarray, x: np.ndarray) -> np.ndarray:
     return x - q @ (q.T @ x)
 
 
-def grid_delay_scored(
+def grid_profile_scored(
     u: np.ndarray, y: np.ndarray, score_from: int, mu: float, ts: float, tau_max: float
-) -> float:
-    """As :func:`grid_delay`, scoring only y[score_from:] with the offset and free response of
-    :func:`free_response_basis` projected out; u is taken at rest (u = 0) before its first
-    sample."""
+) -> np.ndarray:
+    """Residual energy [rad²] of every integer-sample delay d·Ts < tau_max at fixed μ, scoring
+    only y[score_from:] with the offset and free response of :func:`free_response_basis`
+    projected out; u is taken at rest (u = 0) before its first sample."""
     n = len(y)
     shifts = max(1, math.ceil(tau_max / ts - 1e-9))
     y0 = np.concatenate((np.zeros(shifts), lfilter(*motor_foh_filter(mu, ts), u)))
@@ -160,7 +164,66 @@ def grid_delay_scored(
     qy = q.T @ ys
     for i in range(q.shape[1]):  # minus the part of (model − y) in the basis
         sse -= (cross(q[:, i]) - qy[i]) ** 2
-    return float(np.argmin(sse)) * ts
+    return sse
+
+
+def grid_delay_scored(
+    u: np.ndarray, y: np.ndarray, score_from: int, mu: float, ts: float, tau_max: float
+) -> float:
+    """Best integer-sample delay [s] of :func:`grid_profile_scored`."""
+    return float(np.argmin(grid_profile_scored(u, y, score_from, mu, ts, tau_max))) * ts
+
+
+def delay_contrast(sse: np.ndarray, ts: float, allowance: float) -> tuple[float, float]:
+    """(best delay [s], contrast) of a residual profile over d·Ts: the contrast is the residual
+    (net of the encoder ``allowance`` [rad²]) of the best local minimum more than
+    SEPARATION_S from the best one over the best one's (inf when there is none). Near 1, two
+    delays explain θm alike: a near-periodic motion (the ringing of a mistuned loop at rest)
+    fits every delay that shifts it by a whole period."""
+    best = int(np.argmin(sse))
+    inner = sse[1:-1]
+    minima = np.nonzero((inner < sse[:-2]) & (inner <= sse[2:]))[0] + 1
+    far = minima[np.abs(minima - best) * ts > SEPARATION_S]
+    if far.size == 0:
+        return best * ts, math.inf
+    floor = math.sqrt(max(float(sse[best]) - allowance, 0.0))
+    second = math.sqrt(max(float(np.min(sse[far])) - allowance, 0.0))
+    return best * ts, second / floor if floor > 0.0 else math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class DelayCheck:
+    """A check of the delay in use on stored samples (:func:`check_delay`): the grid's best delay
+    ``tau_s`` [s], the relative residuals there and at the delay in use, and the contrast of
+    :func:`delay_contrast`."""
+
+    tau_s: float
+    rel: float
+    reference_rel: float
+    contrast: float
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        return _by_fields(self)
+
+
+def check_delay(u: np.ndarray, y: np.ndarray, score_from: int, mu: float, ts: float,
+                tau_max: float, allowance: float, tau_ref: float) -> DelayCheck:
+    """Score y[score_from:] (θm [rad], free offset and initial response) against the delayed
+    motor response to u (θm* − θm*(0) [rad]) over the whole delay grid at μ [s], and compare
+    the best delay with ``tau_ref`` [s], the delay in use: a grid alone, no refinement (about
+    1 ms), since it only has to say whether the model in use still fits. ``allowance``: the
+    encoder's residual energy [rad²]."""
+    sse = grid_profile_scored(u, y, score_from, mu, ts, tau_max)
+    best, contrast = delay_contrast(sse, ts, allowance)
+    ys = y[score_from:]
+    py = _project(free_response_basis(len(ys), mu, ts), ys)
+    norm = math.sqrt(max(float(py @ py) - allowance, 0.0))
+    at_ref = float(sse[min(max(round(tau_ref / ts), 0), len(sse) - 1)])
+
+    def relative(energy: float) -> float:
+        return math.sqrt(max(energy - allowance, 0.0)) / norm if norm > 0.0 else math.inf
+
+    return DelayCheck(best, relative(float(np.min(sse))), relative(at_ref), contrast)
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,6 +241,7 @@ class OeProblem:
     allowance: float  # residual energy expected from the encoder [rad²]
     zoh: bool
     reference: tuple[float, float] | None  # (τ, μ) [s] whose residual is reported too
+    min_contrast: float = 0.0  # from stored samples: a fit below this contrast is ambiguous
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         return _by_fields(self)
@@ -205,20 +269,29 @@ class OeProblem:
         return math.sqrt(max(float(py @ py) - self.allowance, 0.0))
 
     def solve(self) -> FitOutcome:
-        """Warm-started bounded LM, re-gridded when the residual gate fails (MATH.md §3)."""
+        """Warm-started bounded LM, re-gridded when the residual gate fails (MATH.md §3). From
+        stored samples with ``min_contrast``: the residual profile over the delay grid is always
+        taken, the fit starts from its best delay too when the warm start lies in another
+        minimum, and a fit whose contrast (:func:`delay_contrast`) is below ``min_contrast`` is
+        invalid: at rest the motion may fit several delays alike."""
         start = time.perf_counter()
         p: tuple[float, float] = (math.nan, math.nan)
-        rel = math.inf
+        rel = contrast = math.inf
         if self.warm is not None:
             p, rel = self.refine(self.warm)
-        if rel > self.max_rel_residual:
+        if self.score_from and self.min_contrast > 0.0:
+            d, contrast = delay_contrast(self._profile(), self.ts, self.allowance)
+            if not abs(p[0] - d) <= SEPARATION_S:
+                p_grid, rel_grid = self.refine((d, self.mu0))
+                if not rel <= rel_grid:
+                    p, rel = p_grid, rel_grid
+        elif rel > self.max_rel_residual:
             if self.score_from:
-                d = grid_delay_scored(self.u, self.y, self.score_from, self.mu0, self.ts,
-                                      self.tau_max)
+                d = float(np.argmin(self._profile())) * self.ts
             else:
                 d = grid_delay(self.u, self.y, self.mu0, self.ts, self.tau_max)
             p, rel = self.refine((d, self.mu0))
-        if rel > self.max_rel_residual:
+        if rel > self.max_rel_residual or contrast < self.min_contrast:
             est, warm = DelayEstimate(math.nan, math.nan, False), None
         else:
             tau = p[0] - 0.5 * self.ts if self.zoh else p[0]
@@ -228,7 +301,13 @@ class OeProblem:
             tau_ref = self.reference[0] + (0.5 * self.ts if self.zoh else 0.0)
             r = self.residual((tau_ref, self.reference[1]))
             ref_rel = self._relative(float(r @ r), self.reference[1])
-        return FitOutcome(est, warm, rel, time.perf_counter() - start, ref_rel)
+        return FitOutcome(est, warm, rel, time.perf_counter() - start, ref_rel,
+                          contrast=contrast)
+
+    def _profile(self) -> np.ndarray:
+        """Residual energy over the delay grid at μ0 (from stored samples)."""
+        return grid_profile_scored(self.u, self.y, self.score_from, self.mu0, self.ts,
+                                   self.tau_max)
 
     def _relative(self, cost: float, mu: float) -> float:
         """Relative residual of a residual energy at μ [s], net of the encoder allowance."""

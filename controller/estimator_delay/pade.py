@@ -110,6 +110,7 @@ class PadeDelayEstimator:
     def start_from_history(
         self, ref: Sequence[float], meas: Sequence[float], score_from: int,
         max_rel_residual: float | None = None, reference: tuple[float, float] | None = None,
+        min_contrast: float = 0.0,
     ) -> None:
         """Not possible: σ1 contains the initial conditions, so the estimator needs rest at its
         start (``starts_from_history`` is False)."""

@@ -52,6 +52,10 @@ class RestartPolicy:
     error_min_motor_excursion_rad: float
     error_fit_max_rel_residual: float
     error_fit_reference_ratio: float
+    error_fit_min_contrast: float
+    monitor_rms_rad: float
+    monitor_every_s: float
+    monitor_window_s: float
     error_provisional_kd_factor: float
 
     @classmethod

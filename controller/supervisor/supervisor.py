@@ -3,8 +3,9 @@
 Per tick it sees the operator reference r, the encoder θm [rad], the gauge Γ̂ [N·m] and the motor
 set point θm* = u [rad] just sent. It identifies ŵ, k̂ (:class:`OmegaChannel`, §4) and τ̂, μ̂
 (:class:`TauChannel`, §3), restarts both at each operator maneuver (:class:`ManeuverDetector`)
-and when the prediction error says the plant changed (:class:`ErrorDetector`), re-identifying τ
-from stored samples then (:class:`InputHistory`), and retunes the Smith predictor (§6 eq. 32 by
+and when the prediction error says the plant changed (:class:`ErrorDetector`) or, at rest, the
+stored samples say the delay did (:class:`DelayMonitor`), re-identifying τ from stored samples
+then (:class:`InputHistory`), and retunes the Smith predictor (§6 eq. 32 by
 hil.toml [tuning], §7) on each lock; safe mode (:class:`ModelTrust`) detunes Kd while τ* is in
 doubt. The rules: MATH.md §9.5 (pitfall 5), and in detail the docstrings of the classes that
 implement them.
@@ -17,10 +18,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from controller.estimator_delay import INVALID as DELAY_INVALID
 from controller.estimator_delay import DelayEstimate
 from controller.supervisor.error_detector import ErrorDetector
 from controller.supervisor.history import InputHistory
 from controller.supervisor.modes import ModelTrust, OmegaState, TauState, Trust
+from controller.supervisor.monitor import DelayMonitor, is_check
 from controller.supervisor.omega import OmegaChannel
 from controller.supervisor.readings import SupervisorReadings
 from controller.supervisor.rest import ManeuverDetector, MotionOnset, RestTracker
@@ -60,7 +63,9 @@ class Supervisor(SupervisorReadings):
         self._maneuver = ManeuverDetector.from_policy(ts, pol)
         self._rest = RestTracker(ts, pol.rest_average_s)
         self._onset = MotionOnset.from_settings(ident, pol)
-        self._history = InputHistory.for_fits(ident, settings.oe_history_transient_s)
+        self._monitor = DelayMonitor(settings)
+        self._history = InputHistory.for_fits(ident, settings.oe_history_transient_s
+                                              + self._monitor.window_ticks(settings) * ts)
         self._trust = ModelTrust()
         self._retuner = Retuner(smith, settings)
         self.lock_events: list[dict[str, Any]] = []
@@ -121,8 +126,13 @@ class Supervisor(SupervisorReadings):
 
     @property
     def wants_fit(self) -> bool:
-        """A delay fit is due (:meth:`run_fit`, :meth:`take_fit_job`)."""
-        return self._tau.wants_fit
+        """A delay fit or check is due (:meth:`run_fit`, :meth:`take_fit_job`)."""
+        return self._tau.wants_fit or self._monitor.wants_fit
+
+    @property
+    def delay_checks(self) -> int:
+        """Checks of the delay in use at rest so far (:class:`DelayMonitor`)."""
+        return self._monitor.checks
 
     # ---------------------------------------------------------------- per tick
 
@@ -133,6 +143,9 @@ class Supervisor(SupervisorReadings):
         self._rest.update(u_rad, theta_m_rad, gauge_nm, self.identifying)
         if self._detector.update(self.smith.prediction_error) and self.error_armed:
             self._restart_error()
+        self._monitor.update(self.error_armed and self._maneuver.at_rest, self._detector.rms)
+        if self._monitor.wants_fit and self.inline_fit:
+            self.run_fit()
         if self.identifying:
             self._identify(theta_m_rad, gauge_nm, u_rad)
         self._history.push(u_rad, theta_m_rad)
@@ -173,16 +186,28 @@ class Supervisor(SupervisorReadings):
     # ---------------------------------------------------------------- delay fits
 
     def run_fit(self) -> DelayEstimate:
-        """Run the due delay fit in this thread (:meth:`TauChannel.run_fit`)."""
-        return self._tau.run_fit()
+        """Run the due delay fit (:meth:`TauChannel.run_fit`) or check in this thread."""
+        if self._tau.wants_fit or not self._monitor.wants_fit:
+            return self._tau.run_fit()
+        if (job := self.take_fit_job()) is not None:
+            self.apply_fit_result(job())
+        return DELAY_INVALID
 
     def take_fit_job(self) -> Callable[[], Any] | None:
-        """The due delay fit as a job for any thread (:meth:`TauChannel.take_fit_job`)."""
-        return self._tau.take_fit_job()
+        """The due delay fit (:meth:`TauChannel.take_fit_job`) or check of the delay in use
+        (:meth:`DelayMonitor.take_job`) as a job for any thread."""
+        if self._tau.wants_fit or not self._monitor.wants_fit:
+            return self._tau.take_fit_job()
+        p = self.smith.params
+        return self._monitor.take_job(*self._history.samples(), (float(p.tau_s), float(p.mu_s)))
 
     def apply_fit_result(self, result: Any) -> None:
-        """Install a job's result in the tick thread (:meth:`TauChannel.apply_fit_result`)."""
-        self._tau.apply_fit_result(result)
+        """Install a job's result in the tick thread (:meth:`TauChannel.apply_fit_result`); a
+        check that says the delay changed is an error trigger, if the detector is still armed."""
+        if not is_check(result):
+            self._tau.apply_fit_result(result)
+        elif self._monitor.changed(result) and self.error_armed:
+            self._restart_error()
 
     # ---------------------------------------------------------------- restarts
 

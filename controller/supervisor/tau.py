@@ -61,6 +61,7 @@ class TauChannel:
         self._lock_rel = settings.oe_max_rel_residual
         self._history_rel = pol.error_fit_max_rel_residual
         self._ref_ratio = pol.error_fit_reference_ratio
+        self._min_contrast = pol.error_fit_min_contrast
         # a provisional τ̂ within the last history transient of τ_max is at the edge of the range
         self._prov_tau_max = ident.tau_max_s - settings.oe_history_transient_s
         self.state = TauState.IDLE
@@ -124,10 +125,12 @@ class TauChannel:
         relative residual the fits report too. After an error trigger the fit scores the samples
         from ``error_fit_skip_s`` after ``tick`` on and its τ sentinel is fed once θm has moved
         ``error_min_motor_excursion_rad`` peak to peak there; at a maneuver in safe mode, from
-        ``tick`` on and ``min_motor_excursion_rad``."""
+        ``tick`` on and ``min_motor_excursion_rad``. A fit whose delay is ambiguous (contrast
+        below ``error_fit_min_contrast``) is offered as invalid to both sentinels."""
         skip = self._error_skip if after_error else 0
         self._reset(model[1])
-        self.estimator.start_from_history(ref, meas, len(ref) + skip, self._history_rel, model)
+        self.estimator.start_from_history(ref, meas, len(ref) + skip, self._history_rel, model,
+                                          self._min_contrast)
         self.estimator.onset_threshold_rad = self._onset_rad  # the rest jitter may have the kick
         self.state = TauState.FROM_HISTORY
         self._win_from = tick + skip

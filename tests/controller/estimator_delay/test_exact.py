@@ -114,3 +114,34 @@ def test_fit_from_stored_history_needs_no_rest(tau: float, mu: float) -> None:
     assert out.reference_rel > 10 * out.rel_residual  # τ* = 0.4 s is rejected by the data
     assert est.fit_durations_s == []  # fit_job() alone installs nothing
 
+
+
+def _from_history(cmd: np.ndarray, y: np.ndarray, min_contrast: float):
+    """A fit from stored samples as after a trigger at 2 s, 0.6 s of data scored."""
+    start = round(2.0 / TS)
+    lo = start - round((1.5 + 0.25) / TS)
+    est = ExactDelayEstimator(TS, 1.5, 0.03, GATE, "foh", noise_std_rad=NOISE)
+    est.start_from_history(cmd[lo:start].tolist(), y[lo:start].tolist(), start - lo + 50,
+                           max_rel_residual=0.45, min_contrast=min_contrast)
+    for i in range(start, start + round(0.6 / TS)):
+        est.update(float(cmd[i]), float(y[i]))
+    return est.fit_job()()
+
+
+def test_a_fit_from_stored_samples_of_a_periodic_motion_is_ambiguous() -> None:
+    """At rest a mistuned loop rings: θm* is nearly periodic, and every delay that shifts it by
+    a whole period fits θm alike. Such a fit is refused at the contrast gate, whatever the warm
+    start; the same motion with a move in it (no longer periodic) passes and finds the delay."""
+    t = np.arange(round(4.0 / TS)) * TS
+    rng = np.random.default_rng(5)
+    cmd = 0.02 * np.exp(0.1 * t) * np.sin(2.0 * np.pi * t / 0.3)  # period 0.3 s, growing
+    stick_slip = 1e-3 * rng.standard_normal(len(t))  # what the delay model does not explain
+    y = respond(cmd, 0.8, 0.03) + stick_slip
+    ambiguous = _from_history(cmd, y, min_contrast=1.5)
+    assert ambiguous.contrast < 1.2 and not ambiguous.estimate.valid
+    unchecked = _from_history(cmd, y, min_contrast=0.0)
+    assert unchecked.estimate.valid and unchecked.contrast == float("inf")  # the old behaviour
+    moved = cmd + quintic(t, start=1.4, duration=0.3, amp=0.05)  # θm moves at 2.2 s
+    clear = _from_history(moved, respond(moved, 0.8, 0.03) + stick_slip, min_contrast=1.5)
+    assert clear.contrast > 3.0 and clear.estimate.valid
+    assert abs(clear.estimate.tau - 0.8) < TS
