@@ -30,6 +30,34 @@ Trace = dict[str, np.ndarray]
 FOLDER_FILES = (tracefile.TRACE, tracefile.COMPARISON_TRACE, jsondoc.METRICS, logs.EVALUATE_LOG,
                 "run.json", "config.toml", "scenario.toml", "version.json")
 """The files of a run folder the report links first (rig.runs.pipeline, rig.runs.folder)."""
+SCREEN_POINTS = 2000
+"""Samples a trace keeps on a figure (about two per pixel column of a 10-inch figure at 90 dpi):
+a run's 25 000 ticks drawn one by one cost most of the report's time and show nothing more."""
+
+
+def screen(t: np.ndarray, *ys: np.ndarray, points: int = SCREEN_POINTS) -> tuple[np.ndarray, ...]:
+    """``t`` and each ``y`` cut to about ``points`` samples for a plot: each of points/2 equal
+    runs of samples gives its first and last time, with the min and the max of each y there
+    (nan only where all are), so that every peak of a ringing trace stays on the figure.
+    Shorter traces are returned as they are."""
+    n = len(t)
+    if n <= points:
+        return (t, *ys)
+    runs = points // 2
+    edges = np.linspace(0, n, runs + 1).astype(int)
+    starts = edges[:-1]
+    t_out = np.repeat(t[starts], 2)
+    t_out[1::2] = t[np.minimum(edges[1:] - 1, n - 1)]
+    out = [t_out]
+    for y in ys:
+        lo = np.fmin.reduceat(y, starts)
+        hi = np.fmax.reduceat(y, starts)
+        pair = np.empty(2 * runs)
+        pair[0::2], pair[1::2] = lo, hi
+        out.append(pair)
+    return tuple(out)
+
+
 def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
              outages: list[dict[str, Any]] = ()) -> Path:
     fig, ax = plt.subplots(figsize=(10, 4.5))
@@ -40,12 +68,14 @@ def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
         if cut.get("fault_at_s") is not None:
             ax.axvline(cut["fault_at_s"], color="tab:red", ls=":", lw=1,
                        label="drive watchdog fault" if i == 0 else None)
-    ax.plot(t, trace["reference_rad"], "k--", lw=1, label="reference r")
-    ax.plot(t, trace["theta_m_rad"], color="0.6", lw=0.8, label="motor θm")
-    ax.plot(t, trace["tip_estimate_rad"], color="tab:orange", lw=0.8, label="tip estimate")
-    ax.plot(t, trace["theta_t_rad"], color="tab:blue", lw=1.3, label="tip θt (truth)")
+    t, r, theta_m, estimate, tip = screen(t, trace["reference_rad"], trace["theta_m_rad"],
+                                          trace["tip_estimate_rad"], trace["theta_t_rad"])
+    ax.plot(t, r, "k--", lw=1, label="reference r")
+    ax.plot(t, theta_m, color="0.6", lw=0.8, label="motor θm")
+    ax.plot(t, estimate, color="tab:orange", lw=0.8, label="tip estimate")
+    ax.plot(t, tip, color="tab:blue", lw=1.3, label="tip θt (truth)")
     if other is not None:
-        ax.plot(other["t_s"], other["theta_t_rad"], color="tab:red", lw=1, alpha=0.8,
+        ax.plot(*screen(other["t_s"], other["theta_t_rad"]), color="tab:red", lw=1, alpha=0.8,
                 label=f"tip θt, {other_label}")
     ax.set(xlabel="t [s]", ylabel="angle [rad]", title="Tip response")
     ax.grid(alpha=0.3)
@@ -55,12 +85,14 @@ def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
 
 def plot_estimates(path: Path, trace: Trace) -> Path:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    t = trace["t_s"]
-    a1.plot(t, trace["omega_truth"], "k--", lw=1, label="ω truth")
-    a1.plot(t, trace["omega_hat"], color="tab:blue", label="ω̂ in use")
+    t, omega, omega_hat, tau, tau_hat = screen(trace["t_s"], trace["omega_truth"],
+                                               trace["omega_hat"], trace["tau_truth"],
+                                               trace["tau_hat"])
+    a1.plot(t, omega, "k--", lw=1, label="ω truth")
+    a1.plot(t, omega_hat, color="tab:blue", label="ω̂ in use")
     a1.set(ylabel="ω [rad/s]", title="Estimates against truth (cf. Fig. 5)")
-    a2.plot(t, trace["tau_truth"], "k--", lw=1, label="τ truth (round trip)")
-    a2.plot(t, trace["tau_hat"], color="tab:green", label="τ̂ in use")
+    a2.plot(t, tau, "k--", lw=1, label="τ truth (round trip)")
+    a2.plot(t, tau_hat, color="tab:green", label="τ̂ in use")
     a2.set(xlabel="t [s]", ylabel="τ [s]")
     for ax in (a1, a2):
         ax.grid(alpha=0.3)
@@ -70,9 +102,9 @@ def plot_estimates(path: Path, trace: Trace) -> Path:
 
 def plot_sentinels(path: Path, trace: Trace, deltas: tuple[float, float]) -> Path:
     fig, ax = plt.subplots(figsize=(10, 4))
-    t = trace["t_s"]
-    ax.semilogy(t, trace["omega_ratio"], color="tab:blue", lw=0.8, label="ω sentinel S/|Z|")
-    ax.semilogy(t, trace["tau_ratio"], color="tab:green", lw=0.8, label="τ sentinel S/|Z|")
+    t, omega_ratio, tau_ratio = screen(trace["t_s"], trace["omega_ratio"], trace["tau_ratio"])
+    ax.semilogy(t, omega_ratio, color="tab:blue", lw=0.8, label="ω sentinel S/|Z|")
+    ax.semilogy(t, tau_ratio, color="tab:green", lw=0.8, label="τ sentinel S/|Z|")
     ax.axhline(deltas[0], color="tab:blue", ls=":", label=f"δω = {deltas[0]:g}")
     ax.axhline(deltas[1], color="tab:green", ls="--", lw=0.8, label=f"δτ = {deltas[1]:g}")
     ax.set(xlabel="t [s]", ylabel="S/|Z|", title="Sentinels (cf. Fig. 6)")
@@ -99,19 +131,23 @@ def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: 
     for i, ev in enumerate(events):
         window = (t >= ev["at_s"] - 1) & (t <= ev["at_s"] + 12)
         top, bottom = axes[0][i], axes[1][i]
-        top.plot(t[window], trace["reference_rad"][window], "k--", lw=1, label="r")
-        top.plot(t[window], trace["theta_t_rad"][window], color="tab:blue", label="θt adaptive")
+        tw, r, tip = screen(t[window], trace["reference_rad"][window],
+                            trace["theta_t_rad"][window], points=SCREEN_POINTS // 2)
+        top.plot(tw, r, "k--", lw=1, label="r")
+        top.plot(tw, tip, color="tab:blue", label="θt adaptive")
         if other is not None:
-            top.plot(t[window], other["theta_t_rad"][window], color="tab:red", lw=1,
-                     label=f"θt {other_label}")
+            top.plot(*screen(t[window], other["theta_t_rad"][window], points=SCREEN_POINTS // 2),
+                     color="tab:red", lw=1, label=f"θt {other_label}")
         top.axvline(ev["at_s"], color="0.5", ls=":")
         unit = " rad" if ev["kind"] == "move" else ""
         top.set(title=f"{ev['kind']} → {ev['value']:g}{unit} at {ev['at_s']:.1f} s",
                 ylabel="tip [rad]")
         key, truth = ("omega_hat", "omega_truth") if ev["kind"] == "payload" else (
             "tau_hat", "tau_truth")
-        bottom.plot(t[window], trace[truth][window], "k--", lw=1, label="truth")
-        bottom.plot(t[window], trace[key][window], color="tab:green", label=f"{key} in use")
+        tw, true, used = screen(t[window], trace[truth][window], trace[key][window],
+                                points=SCREEN_POINTS // 2)
+        bottom.plot(tw, true, "k--", lw=1, label="truth")
+        bottom.plot(tw, used, color="tab:green", label=f"{key} in use")
         bottom.set(xlabel="t [s]", ylabel=key)
         for ax in (top, bottom):
             ax.grid(alpha=0.3)

@@ -8,12 +8,30 @@ import json
 import shutil
 from html.parser import HTMLParser
 
+import numpy as np
+
 from rig import config, scenario
 from rig.runs.pipeline import run_sil
-from rig.runs.report import adaptation_windows
+from rig.runs.report import adaptation_windows, screen
 from tests.conftest import REPO
 
 MOVES = [{"start_s": 1.0, "target_rad": 0.5}, {"start_s": 12.0, "target_rad": 0.0}]
+
+
+def test_a_trace_cut_for_the_screen_keeps_every_peak() -> None:
+    """25 000 ticks of a 2 Hz ringing with one 1-tick spike come out as 2000 points that keep
+    the spike, the extremes of each stretch, the time span, and nan only where all are nan."""
+    t = np.arange(25_000) * 0.002
+    y = 0.01 * np.sin(2 * np.pi * 2.0 * t)
+    y[12_345] = 0.5
+    gaps = np.where(t < 1.0, np.nan, 1.0)
+    ts, ys, gs = screen(t, y, gaps)
+    assert len(ts) == len(ys) == len(gs) == 2000
+    assert ys.max() == 0.5 and ys.min() == y.min() and (ts[0], ts[-1]) == (t[0], t[-1])
+    assert np.all(np.diff(ts) >= 0)
+    assert np.isnan(gs[ts < 0.9]).all() and (gs[ts > 1.1] == 1.0).all()
+    head = (t[:500], y[:500])
+    assert all(a is b for a, b in zip(screen(*head), head, strict=True))  # as they are
 
 
 def test_plant_and_link_events_are_the_windows_when_there_are_any() -> None:
