@@ -193,9 +193,9 @@ def delay_contrast(sse: np.ndarray, ts: float, allowance: float) -> tuple[float,
 
 @dataclass(frozen=True, slots=True)
 class DelayCheck:
-    """A check of the delay in use on stored samples (:func:`check_delay`): the grid's best delay
-    ``tau_s`` [s], the relative residuals there and at the delay in use, and the contrast of
-    :func:`delay_contrast`."""
+    """A check of the delay in use on stored samples (:meth:`OeProblem.check`): the grid's best
+    delay ``tau_s`` [s], the relative residuals there and at the delay in use, and the contrast
+    of :func:`delay_contrast`."""
 
     tau_s: float
     rel: float
@@ -204,26 +204,6 @@ class DelayCheck:
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         return _by_fields(self)
-
-
-def check_delay(u: np.ndarray, y: np.ndarray, score_from: int, mu: float, ts: float,
-                tau_max: float, allowance: float, tau_ref: float) -> DelayCheck:
-    """Score y[score_from:] (θm [rad], free offset and initial response) against the delayed
-    motor response to u (θm* − θm*(0) [rad]) over the whole delay grid at μ [s], and compare
-    the best delay with ``tau_ref`` [s], the delay in use: a grid alone, no refinement (about
-    1 ms), since it only has to say whether the model in use still fits. ``allowance``: the
-    encoder's residual energy [rad²]."""
-    sse = grid_profile_scored(u, y, score_from, mu, ts, tau_max)
-    best, contrast = delay_contrast(sse, ts, allowance)
-    ys = y[score_from:]
-    py = _project(free_response_basis(len(ys), mu, ts), ys)
-    norm = math.sqrt(max(float(py @ py) - allowance, 0.0))
-    at_ref = float(sse[min(max(round(tau_ref / ts), 0), len(sse) - 1)])
-
-    def relative(energy: float) -> float:
-        return math.sqrt(max(energy - allowance, 0.0)) / norm if norm > 0.0 else math.inf
-
-    return DelayCheck(best, relative(float(np.min(sse))), relative(at_ref), contrast)
 
 
 @dataclass(frozen=True, slots=True)
@@ -303,6 +283,16 @@ class OeProblem:
             ref_rel = self._relative(float(r @ r), self.reference[1])
         return FitOutcome(est, warm, rel, time.perf_counter() - start, ref_rel,
                           contrast=contrast)
+
+    def check(self, tau_ref: float) -> DelayCheck:
+        """Compare the best delay of the grid at μ0 (from stored samples) with ``tau_ref`` [s],
+        the delay in use: a grid alone, no refinement (about 1 ms), since it only has to say
+        whether the model in use still fits."""
+        sse = self._profile()
+        best, contrast = delay_contrast(sse, self.ts, self.allowance)
+        at_ref = float(sse[min(max(round(tau_ref / self.ts), 0), len(sse) - 1)])
+        return DelayCheck(best, self._relative(float(np.min(sse)), self.mu0),
+                          self._relative(at_ref, self.mu0), contrast)
 
     def _profile(self) -> np.ndarray:
         """Residual energy over the delay grid at μ0 (from stored samples)."""

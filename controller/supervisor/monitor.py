@@ -8,8 +8,8 @@ jitter (gauge noise through D^α) keeps exciting θm* → θm, so the stored sam
 delay the link has. While the model in use is trusted at rest and the prediction error is above
 ``supervisor.monitor_rms_rad`` (well above the rest floor, well below the threshold) at some
 time of a ``supervisor.monitor_every_s``, the monitor checks the delay in use at its end on the last
-``supervisor.monitor_window_s`` of samples (:func:`controller.estimator_delay.fit.check_delay`, a
-grid without refinement). A check whose best delay fits (relative residual within
+``supervisor.monitor_window_s`` of samples (:meth:`controller.estimator_delay.fit.OeProblem.check`,
+a grid without refinement). A check whose best delay fits (relative residual within
 ``error_fit_max_rel_residual``), is unambiguous (contrast ``error_fit_min_contrast``) and explains
 θm ``error_fit_reference_ratio`` times better than the delay in use, and a second such check
 right after it that finds the same delay, make an error trigger.
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.estimator_delay.fit import SEPARATION_S, DelayCheck, check_delay
+from controller.estimator_delay.fit import SEPARATION_S, DelayCheck, OeProblem
 from controller.supervisor.settings import SupervisorSettings
 
 MONITOR = "delay-monitor"  # the tag of a check's result (τ fits return (generation, outcome))
@@ -35,7 +35,8 @@ MONITOR = "delay-monitor"  # the tag of a check's result (τ fits return (genera
 def _check_job(gen: int, u: np.ndarray, y: np.ndarray, score_from: int, mu: float, ts: float,
                tau_max: float, allowance: float, tau_ref: float) -> tuple[str, int, DelayCheck]:
     """A check, tagged with the monitor and its watch generation (it pickles: any process)."""
-    return MONITOR, gen, check_delay(u, y, score_from, mu, ts, tau_max, allowance, tau_ref)
+    problem = OeProblem(u, y, score_from, None, mu, ts, tau_max, math.inf, allowance, False, None)
+    return MONITOR, gen, problem.check(tau_ref)
 
 
 def is_check(result: Any) -> bool:
@@ -120,8 +121,7 @@ class DelayMonitor:
         self.checks += 1
         self.last = check
         if not (check.rel <= self._max_rel and check.contrast >= self._contrast
-                and not check.reference_rel < self._ratio * check.rel
-                and math.isfinite(check.rel)):
+                and not check.reference_rel < self._ratio * check.rel):
             self._found = math.nan
             return False
         again = abs(check.tau_s - self._found) <= SEPARATION_S

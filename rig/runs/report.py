@@ -32,7 +32,7 @@ FOLDER_FILES = (tracefile.TRACE, tracefile.COMPARISON_TRACE, jsondoc.METRICS, lo
 """The files of a run folder the report links first (rig.runs.pipeline, rig.runs.folder)."""
 SCREEN_POINTS = 2000
 """Samples a trace keeps on a figure (about two per pixel column of a 10-inch figure at 90 dpi):
-a run's 25 000 ticks drawn one by one cost most of the report's time and show nothing more."""
+a run's 25 000 ticks drawn one by one show nothing more."""
 
 
 def screen(t: np.ndarray, *ys: np.ndarray, points: int = SCREEN_POINTS) -> tuple[np.ndarray, ...]:
