@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
+
+from controller import dsp
 
 F_ORDERS = (2, 3)  # denominator order n of F: (Tf s + 1)^n
 MAX_ORDER = 4  # n = 3 with the roll-off pole
@@ -86,5 +87,5 @@ def refiltered_state(fb: tuple[float, ...], e: np.ndarray
     """The direct form's states (s1 … s4) after the input history e, from rest at e[0], and
     its output over e."""
     b, a = np.array(fb[:MAX_ORDER + 1]), np.array((1.0, *fb[MAX_ORDER + 1:]))
-    f, zf = signal.lfilter(b, a, e, zi=np.array(rest_state(fb, float(e[0]))))
+    f, zf = dsp.lfilter(b, a, e, zi=np.array(rest_state(fb, float(e[0]))))
     return tuple(float(z) for z in zf), f

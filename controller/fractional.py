@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import signal
+
+from controller import dsp
 
 
 def resolve_ts(ts_s: float | None) -> float:
@@ -80,7 +81,7 @@ def _discrete_oustaloup_sos(
     pd = np.array([_tustin_real(p, c) for p in pc])
     # each factor (s − z)/(s − p) → (c − z)/(c − p) · (1 − zd z⁻¹)/(1 − pd z⁻¹)
     kd = kc * float(np.prod((c - zc) / (c - pc)))
-    return signal.zpk2sos(zd, pd, kd, pairing="nearest")
+    return dsp.zpk2sos(zd, pd, kd)
 
 
 class FractionalDerivative:
@@ -197,10 +198,10 @@ class FractionalDerivative:
         if xs.size < 2:
             return float(xs[0]), 0.0, [0.0] * n, [0.0] * n
         # the derivative stage from rest at xs[0], then the sections from rest (as update does)
-        d, _ = signal.lfilter([self._g, -self._g], [1.0, self._a], xs[1:],
+        d, _ = dsp.lfilter([self._g, -self._g], [1.0, self._a], xs[1:],
                               zi=[-self._g * xs[0]])
         sos = np.array([[b0, b1, b2, 1.0, a1, a2] for b0, b1, b2, a1, a2 in self._sections])
-        _, zf = signal.sosfilt(sos, d, zi=np.zeros((n, 2)))
+        _, zf = dsp.sosfilt(sos, d, np.zeros((n, 2)))
         return (float(xs[-1]), float(d[-1]), [float(z) for z in zf[:, 0]],
                 [float(z) for z in zf[:, 1]])
 

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy.optimize import brentq
 
+from controller import dsp
 from controller.fractional import FractionalDerivative, FractionalSettings, resolve_ts
 from protocol.errors import InputError
 
@@ -231,7 +231,7 @@ def crossings(
         lo, hi = grid[i], grid[i + 1]
         if lo < omega_rad_s < hi:
             continue  # the resonance pole, not a crossing
-        wx = brentq(lambda x: float(log_mag(x)[0]), lo, hi, xtol=1e-12, rtol=1e-12)
+        wx = dsp.brentq(lambda x: float(log_mag(x)[0]), lo, hi, xtol=1e-12, rtol=1e-12)
         lx = loop_response(np.array([wx]), alpha, kd, omega_rad_s, ts_s, fractional, mu_s)[0]
         ph = math.degrees(math.atan2(lx.imag, lx.real))
         out.append(Crossing(float(wx), ph, 180.0 - abs(ph)))

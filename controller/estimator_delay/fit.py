@@ -23,7 +23,8 @@ from functools import lru_cache, partial
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
+
+from controller.dsp import lfilter
 
 MU_BOUNDS_S = (0.002, 0.2)
 LM_MAX_ITERATIONS = 30

@@ -1,5 +1,5 @@
 """Pieces of the self-contained HTML reports (a run's report.html, a sweep's): escaped text,
-tables, figures embedded as ``data:`` URIs and linked to their PNG beside the page, the page."""
+tables, figures embedded as ``data:`` URIs and linked to their file beside the page, the page."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ from urllib.parse import quote
 
 REPORT = "report.html"
 """A run's (or a sweep's) report, in its folder."""
+MIME = {".svg": "image/svg+xml", ".png": "image/png"}
+"""The figure files a page embeds, by suffix."""
 STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:auto}"
          "table{border-collapse:collapse;margin:8px 0}"
          "td,th{border:1px solid #bbb;padding:2px 8px;text-align:right}"
@@ -42,11 +44,13 @@ def table(title: str, head: list[str], rows: list[list[Any]]) -> str:
     return f"<h2>{e(title)}</h2><table><tr>{th}</tr>{body}</table>"
 
 
-def figure(png: Path) -> str:
-    """A figure embedded in the page (``data:image/png;base64``), linked to its PNG beside it."""
-    data = base64.b64encode(png.read_bytes()).decode("ascii")
-    return (f'<h2>{e(png.stem)}</h2><a href="{href(png.name)}"><img alt="{e(png.stem)}" '
-            f'src="data:image/png;base64,{data}" style="max-width:100%"></a>')
+def figure(path: Path) -> str:
+    """A figure (SVG or PNG) embedded in the page as a ``data:`` URI, linked to its file beside
+    the page."""
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    mime = MIME.get(path.suffix, "application/octet-stream")
+    return (f'<h2>{e(path.stem)}</h2><a href="{href(path.name)}"><img alt="{e(path.stem)}" '
+            f'src="data:{mime};base64,{data}" style="max-width:100%"></a>')
 
 
 def write_page(path: Path, title: str, parts: list[str]) -> Path:

@@ -27,11 +27,10 @@ def write(path: Path, trace: Trace) -> Path:
     """One row per tick, columns in the trace's order, 9 significant digits."""
     names = list(trace)
     data = np.column_stack([trace[n] for n in names])
+    row = ",".join(["%.9g"] * len(names)) + "\r\n"  # csv's dialect: one %-format a row
     with path.open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(names)
-        for row in data:
-            writer.writerow([f"{v:.9g}" for v in row])
+        csv.writer(fh).writerow(names)
+        fh.write("".join([row % values for values in map(tuple, data.tolist())]))
     return path
 
 

@@ -148,9 +148,10 @@ class RunRecord:
 
 def _report(folder: Path, body: dict[str, Any]) -> None:
     """The run's report from what it has: the body and the figures drawn before the failure."""
-    from rig.runs.report import write_html  # the plotting loads only when a report is written
+    from rig.runs.report import write_html
 
-    write_html(folder / html.REPORT, body, sorted(folder.glob("*.png")))
+    write_html(folder / html.REPORT, body,
+               sorted(p for p in folder.iterdir() if p.suffix in html.MIME))
 
 
 def _plain_report(folder: Path, body: dict[str, Any]) -> None:

@@ -1,4 +1,5 @@
-"""Run reports: PNG plots like the paper's figures and a one-page report.html (DESIGN §5).
+"""Run reports: figures like the paper's (SVG, rig.records.svgplot) and a one-page report.html
+(DESIGN §5).
 
 Figures: tip response; estimates against truth (Fig. 5); sentinels (Fig. 6); adaptation around each
 event (Figs. 9-10), each with the comparison run (e.g. adaptation off) beside it when there is one.
@@ -10,21 +11,18 @@ import shlex
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from rig.records import jsondoc, logs  # noqa: E402
-from rig.records import trace as tracefile  # noqa: E402
-from rig.records.buslog import BUS_LOG  # noqa: E402
-from rig.records.html import REPORT, write_page  # noqa: E402
-from rig.records.html import e as _e  # noqa: E402
-from rig.records.html import figure as _figure  # noqa: E402
-from rig.records.html import href as _href  # noqa: E402
-from rig.records.html import table as _table  # noqa: E402
-from rig.runs.metrics import CHANGES, verdict_mark  # noqa: E402
+from rig.records import jsondoc, logs
+from rig.records import trace as tracefile
+from rig.records.buslog import BUS_LOG
+from rig.records.html import REPORT, write_page
+from rig.records.html import e as _e
+from rig.records.html import figure as _figure
+from rig.records.html import href as _href
+from rig.records.html import table as _table
+from rig.records.svgplot import SUFFIX, Figure
+from rig.runs.metrics import CHANGES, verdict_mark
 
 Trace = dict[str, np.ndarray]
 FOLDER_FILES = (tracefile.TRACE, tracefile.COMPARISON_TRACE, jsondoc.METRICS, logs.EVALUATE_LOG,
@@ -60,57 +58,54 @@ def screen(t: np.ndarray, *ys: np.ndarray, points: int = SCREEN_POINTS) -> tuple
 
 def plot_tip(path: Path, trace: Trace, other: Trace | None, other_label: str,
              outages: list[dict[str, Any]] = ()) -> Path:
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    t = trace["t_s"]
+    fig = Figure(10, 4.5)
+    ax = fig.grid[0][0]
     for i, cut in enumerate(outages):
-        ax.axvspan(cut["at_s"], cut["end_s"], color="tab:red", alpha=0.15,
-                   label="link / controller outage" if i == 0 else None)
+        ax.span(cut["at_s"], cut["end_s"], "tab:red", 0.15,
+                label="link / controller outage" if i == 0 else None)
         if cut.get("fault_at_s") is not None:
-            ax.axvline(cut["fault_at_s"], color="tab:red", ls=":", lw=1,
-                       label="drive watchdog fault" if i == 0 else None)
-    t, r, theta_m, estimate, tip = screen(t, trace["reference_rad"], trace["theta_m_rad"],
-                                          trace["tip_estimate_rad"], trace["theta_t_rad"])
-    ax.plot(t, r, "k--", lw=1, label="reference r")
-    ax.plot(t, theta_m, color="0.6", lw=0.8, label="motor θm")
-    ax.plot(t, estimate, color="tab:orange", lw=0.8, label="tip estimate")
-    ax.plot(t, tip, color="tab:blue", lw=1.3, label="tip θt (truth)")
+            ax.vline(cut["fault_at_s"], "tab:red", dash=":",
+                     label="drive watchdog fault" if i == 0 else None)
+    t, r, theta_m, estimate, tip = screen(trace["t_s"], trace["reference_rad"],
+                                          trace["theta_m_rad"], trace["tip_estimate_rad"],
+                                          trace["theta_t_rad"])
+    ax.plot(t, r, "k", 1, "--", label="reference r")
+    ax.plot(t, theta_m, "0.6", 0.8, label="motor θm")
+    ax.plot(t, estimate, "tab:orange", 0.8, label="tip estimate")
+    ax.plot(t, tip, "tab:blue", 1.3, label="tip θt (truth)")
     if other is not None:
-        ax.plot(*screen(other["t_s"], other["theta_t_rad"]), color="tab:red", lw=1, alpha=0.8,
+        ax.plot(*screen(other["t_s"], other["theta_t_rad"]), "tab:red", 1, alpha=0.8,
                 label=f"tip θt, {other_label}")
     ax.set(xlabel="t [s]", ylabel="angle [rad]", title="Tip response")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return fig.save(path)
 
 
 def plot_estimates(path: Path, trace: Trace) -> Path:
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    fig = Figure(10, 6, rows=2, sharex=True)
+    a1, a2 = fig.grid[0][0], fig.grid[1][0]
     t, omega, omega_hat, tau, tau_hat = screen(trace["t_s"], trace["omega_truth"],
                                                trace["omega_hat"], trace["tau_truth"],
                                                trace["tau_hat"])
-    a1.plot(t, omega, "k--", lw=1, label="ω truth")
-    a1.plot(t, omega_hat, color="tab:blue", label="ω̂ in use")
+    a1.plot(t, omega, "k", 1, "--", label="ω truth")
+    a1.plot(t, omega_hat, "tab:blue", 1.5, label="ω̂ in use")
     a1.set(ylabel="ω [rad/s]", title="Estimates against truth (cf. Fig. 5)")
-    a2.plot(t, tau, "k--", lw=1, label="τ truth (round trip)")
-    a2.plot(t, tau_hat, color="tab:green", label="τ̂ in use")
+    a2.plot(t, tau, "k", 1, "--", label="τ truth (round trip)")
+    a2.plot(t, tau_hat, "tab:green", 1.5, label="τ̂ in use")
     a2.set(xlabel="t [s]", ylabel="τ [s]")
-    for ax in (a1, a2):
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return fig.save(path)
 
 
 def plot_sentinels(path: Path, trace: Trace, deltas: tuple[float, float]) -> Path:
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig = Figure(10, 4)
+    ax = fig.grid[0][0]
+    ax.log_y = True
     t, omega_ratio, tau_ratio = screen(trace["t_s"], trace["omega_ratio"], trace["tau_ratio"])
-    ax.semilogy(t, omega_ratio, color="tab:blue", lw=0.8, label="ω sentinel S/|Z|")
-    ax.semilogy(t, tau_ratio, color="tab:green", lw=0.8, label="τ sentinel S/|Z|")
-    ax.axhline(deltas[0], color="tab:blue", ls=":", label=f"δω = {deltas[0]:g}")
-    ax.axhline(deltas[1], color="tab:green", ls="--", lw=0.8, label=f"δτ = {deltas[1]:g}")
+    ax.plot(t, omega_ratio, "tab:blue", 0.8, label="ω sentinel S/|Z|")
+    ax.plot(t, tau_ratio, "tab:green", 0.8, label="τ sentinel S/|Z|")
+    ax.hline(deltas[0], "tab:blue", dash=":", label=f"δω = {deltas[0]:g}")
+    ax.hline(deltas[1], "tab:green", 0.8, "--", label=f"δτ = {deltas[1]:g}")
     ax.set(xlabel="t [s]", ylabel="S/|Z|", title="Sentinels (cf. Fig. 6)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="best", fontsize=8)
-    return _save(fig, path)
+    return fig.save(path)
 
 
 def adaptation_windows(events: list[dict[str, Any]], moves: list[dict[str, Any]]
@@ -126,34 +121,32 @@ def plot_adaptation(path: Path, trace: Trace, other: Trace | None, other_label: 
                     events: list[dict[str, Any]]) -> Path | None:
     if not events:
         return None
-    fig, axes = plt.subplots(2, len(events), figsize=(6 * len(events), 6), squeeze=False)
+    fig = Figure(6 * len(events), 6, rows=2, cols=len(events))
+    fig.title = "Adaptation around each event, or each move without events (cf. Figs. 9-10)"
     t = trace["t_s"]
+    half = SCREEN_POINTS // 2
     for i, ev in enumerate(events):
         window = (t >= ev["at_s"] - 1) & (t <= ev["at_s"] + 12)
-        top, bottom = axes[0][i], axes[1][i]
+        top, bottom = fig.grid[0][i], fig.grid[1][i]
         tw, r, tip = screen(t[window], trace["reference_rad"][window],
-                            trace["theta_t_rad"][window], points=SCREEN_POINTS // 2)
-        top.plot(tw, r, "k--", lw=1, label="r")
-        top.plot(tw, tip, color="tab:blue", label="θt adaptive")
+                            trace["theta_t_rad"][window], points=half)
+        top.plot(tw, r, "k", 1, "--", label="r")
+        top.plot(tw, tip, "tab:blue", 1.5, label="θt adaptive")
         if other is not None:
-            top.plot(*screen(t[window], other["theta_t_rad"][window], points=SCREEN_POINTS // 2),
-                     color="tab:red", lw=1, label=f"θt {other_label}")
-        top.axvline(ev["at_s"], color="0.5", ls=":")
+            top.plot(*screen(t[window], other["theta_t_rad"][window], points=half),
+                     "tab:red", 1, label=f"θt {other_label}")
+        top.vline(ev["at_s"], "0.5", dash=":")
         unit = " rad" if ev["kind"] == "move" else ""
         top.set(title=f"{ev['kind']} → {ev['value']:g}{unit} at {ev['at_s']:.1f} s",
                 ylabel="tip [rad]")
         key, truth = ("omega_hat", "omega_truth") if ev["kind"] == "payload" else (
             "tau_hat", "tau_truth")
         tw, true, used = screen(t[window], trace[truth][window], trace[key][window],
-                                points=SCREEN_POINTS // 2)
-        bottom.plot(tw, true, "k--", lw=1, label="truth")
-        bottom.plot(tw, used, color="tab:green", label=f"{key} in use")
+                                points=half)
+        bottom.plot(tw, true, "k", 1, "--", label="truth")
+        bottom.plot(tw, used, "tab:green", 1.5, label=f"{key} in use")
         bottom.set(xlabel="t [s]", ylabel=key)
-        for ax in (top, bottom):
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-    fig.suptitle("Adaptation around each event, or each move without events (cf. Figs. 9-10)")
-    return _save(fig, path)
+    return fig.save(path)
 
 
 def write_report(folder: Path, body: dict[str, Any], trace: Trace, cfg: dict[str, Any],
@@ -161,20 +154,13 @@ def write_report(folder: Path, body: dict[str, Any], trace: Trace, cfg: dict[str
     """The figures of a run (SIL or HIL) and the report.html that embeds them; ``other`` is the
     comparison run's trace, drawn beside it."""
     deltas = (cfg["sentinel"]["omega"]["delta"], cfg["sentinel"]["tau"]["delta"])
-    images = [plot_tip(folder / "tip.png", trace, other, other_label, body.get("outages", [])),
-              plot_estimates(folder / "estimates.png", trace),
-              plot_sentinels(folder / "sentinels.png", trace, deltas)]
-    adaptation = plot_adaptation(folder / "adaptation.png", trace, other, other_label,
+    images = [plot_tip(folder / f"tip{SUFFIX}", trace, other, other_label, body.get("outages", [])),
+              plot_estimates(folder / f"estimates{SUFFIX}", trace),
+              plot_sentinels(folder / f"sentinels{SUFFIX}", trace, deltas)]
+    adaptation = plot_adaptation(folder / f"adaptation{SUFFIX}", trace, other, other_label,
                                  adaptation_windows(body["events"], body["moves"]))
     images += [adaptation] if adaptation else []
     return write_html(folder / REPORT, body, images)
-
-
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
 
 
 def write_html(path: Path, metrics: dict[str, Any], images: list[Path]) -> Path:

@@ -7,6 +7,7 @@ import base64
 import json
 import shutil
 from html.parser import HTMLParser
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -61,7 +62,7 @@ duration_s = 0.4
 
 def test_a_report_kept_alone_still_shows_its_figures_config_and_version(tmp_path):
     """report.html copied out of its run folder: every figure is in it (a data: URI that
-    decodes to a PNG), the tip figure first; the configuration (its password hidden), the
+    decodes to an SVG), the tip figure first; the configuration (its password hidden), the
     version and links to the files beside it that exist are there."""
     (tmp_path / "tiny.toml").write_text(TINY)
     cfg = config.load(REPO / "hil.toml", ["link.security.password=s3cret"])
@@ -73,9 +74,10 @@ def test_a_report_kept_alone_still_shows_its_figures_config_and_version(tmp_path
     page.feed(alone.read_text())
     assert [alt for alt, _ in page.images] == ["tip", "estimates", "sentinels", "adaptation"]
     for alt, src in page.images:
-        assert src.startswith("data:image/png;base64,"), alt
-        png = base64.b64decode(src.split(",", 1)[1], validate=True)
-        assert png == (folder / f"{alt}.png").read_bytes(), "the PNG stays beside it too"
+        assert src.startswith("data:image/svg+xml;base64,"), alt
+        svg = base64.b64decode(src.split(",", 1)[1], validate=True)
+        assert svg == (folder / f"{alt}.svg").read_bytes(), "the figure stays beside it too"
+        assert ElementTree.fromstring(svg).tag.endswith("svg"), alt
     for name in ("trace.csv", "metrics.json", "config.toml", "scenario.toml", "version.json"):
         assert name in page.links and (folder / name).is_file(), name
     assert all((folder / href).is_file() for href in page.links if not href.startswith("data"))

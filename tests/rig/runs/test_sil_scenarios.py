@@ -74,7 +74,7 @@ def test_hil_sim_meets_the_scenario_expectations(name, tmp_path):
     metrics = json.loads((folder / "metrics.json").read_text())
     assert proc.returncode == 0, [x for x in metrics["expectations"] if not x["ok"]]
     assert metrics["expectations"], "the scenario is judged"
-    for artefact in ("report.html", "trace.csv", "tip.png", "estimates.png", "sentinels.png"):
+    for artefact in ("report.html", "trace.csv", "tip.svg", "estimates.svg", "sentinels.svg"):
         assert (folder / artefact).stat().st_size > 0
     reference = json.loads((GOLDEN / f"{name}.json").read_text())
     assert_near_reference(metrics["summary"], reference["summary"], name)
