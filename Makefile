@@ -36,12 +36,13 @@ run: $(STAMP) compiled
 
 ## the whole test suite (what CI runs): ruff, the tests that do not measure real time on both
 ## cores (pytest-xdist), then the real-time and HIL regression tests with the machine to
-## themselves; -rR names every rerun
+## themselves; -rR names every rerun, --durations the slowest tests (where the time goes)
 PARALLEL := -m "not hil and not realtime" -n 2
+SLOWEST  := --durations=12
 test: $(STAMP) compiled
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q -rR $(PARALLEL)
-	$(PY) -m pytest -q -rR -m "hil or realtime"
+	$(PY) -m pytest -q -rR $(SLOWEST) $(PARALLEL)
+	$(PY) -m pytest -q -rR $(SLOWEST) -m "hil or realtime"
 
 ## everything but the HIL regression scenarios
 test-fast: $(STAMP) compiled
