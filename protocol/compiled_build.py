@@ -29,16 +29,37 @@ if TYPE_CHECKING:
 
 SELF_CHECK = "rig.runs.selfcheck"  # run as a module in a child process: protocol imports no rig
 CHECK_TIMEOUT_S = 300.0
+MYPYC_OPTIONS = {"opt_level": "3", "multi_file": True}
+"""mypycify's options; part of the toolchain line, so a change rebuilds. ``multi_file`` writes a C
+file per module, which the build below compiles on every core (one C file for all took gcc
+~90 s alone)."""
 SETUP = """\
+import ast
+import os
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from mypyc.build import mypycify
 from setuptools import setup
-out, temp, flags, *paths = sys.argv[1:]
-extensions = mypycify(paths, opt_level="3", target_dir=temp + "/c")
+from setuptools._distutils import ccompiler
+out, temp, flags, options, *paths = sys.argv[1:]
+extensions = mypycify(paths, target_dir=temp + "/c", **ast.literal_eval(options))
 for extension in extensions:  # their lists of flags may be one list: set each flag once
     for flag in flags.split():
         if flag not in extension.extra_compile_args:
             extension.extra_compile_args.append(flag)
+def compile_on_every_core(self, sources, output_dir=None, macros=None, include_dirs=None,
+                          debug=0, extra_preargs=None, extra_postargs=None, depends=None):
+    # CCompiler.compile, its per-file loop in threads (each runs its own compiler process)
+    macros, objects, extra_postargs, pp_opts, build = self._setup_compile(
+        output_dir, macros, include_dirs, sources, depends, extra_postargs)
+    cc_args = self._get_cc_args(pp_opts, debug, extra_preargs)
+    def one(obj):
+        src, ext = build[obj]
+        self._compile(obj, src, ext, cc_args, extra_postargs, pp_opts)
+    with ThreadPoolExecutor(os.cpu_count() or 1) as pool:
+        list(pool.map(one, objects))
+    return objects
+ccompiler.CCompiler.compile = compile_on_every_core
 setup(name="flexhil-compiled", py_modules=[], ext_modules=extensions,
       script_args=["build_ext", "--build-lib", out, "--build-temp", temp + "/o", "-q"])
 """
@@ -60,7 +81,8 @@ def toolchain() -> str:
     except (OSError, IndexError, subprocess.TimeoutExpired):
         cc_version = cc
     versions = [f"{name} {_version(name)}" for name in ("mypy", "setuptools")]
-    return "; ".join([*versions, cc_version, " ".join(compiled.COMPILE_FLAGS)])
+    options = " ".join(f"{k}={v}" for k, v in MYPYC_OPTIONS.items())
+    return "; ".join([*versions, cc_version, " ".join(compiled.COMPILE_FLAGS), options])
 
 
 def _version(package: str) -> str:
@@ -110,7 +132,8 @@ def _compile(out: Path, temp: Path) -> None:
     script.write_text(SETUP)
     paths = [str(compiled.source_path(m).relative_to(compiled.ROOT)) for m in compiled.MODULES]
     done = subprocess.run([sys.executable, str(script), str(out), str(temp),
-                           " ".join(compiled.COMPILE_FLAGS), *paths], cwd=compiled.ROOT,
+                           " ".join(compiled.COMPILE_FLAGS), repr(MYPYC_OPTIONS), *paths],
+                          cwd=compiled.ROOT,
                           capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"compiling failed (exit {done.returncode}):\n"

@@ -33,6 +33,9 @@ KERNELS = ("Haswell", "SkylakeX", "Zen", "Nehalem", "Prescott")
 """The OpenBLAS kernels of the CPUs CI and the benches have had (a host picks its own)."""
 DISPATCH = ("X86_V3", "X86_V4 AVX512_ICL AVX512_SPR")
 """numpy SIMD settings besides the one found: without AVX2, without AVX-512."""
+UNPINNED_ORDER = ("Haswell", "Prescott", "Nehalem", "Zen", "SkylakeX")
+"""The kernels unpinned, the most unlike first (SSE3 against AVX2), so that the first pair
+usually differs already."""
 PINNABLE = numerics.state().startswith("pinned") or os.environ.get(numerics.MODE_ENV) == "host"
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600),
               pytest.mark.skipif(not PINNABLE, reason=f"not pinnable here: {numerics.state()}")]
@@ -74,8 +77,11 @@ def _runnable(kernel: str) -> bool:
 def test_without_the_pin_the_kernels_differ() -> None:
     """What the pin removes: the host's choice of kernel changes the bits (the comparison above
     is not one that cannot fail)."""
-    digests = {kernel: _sil("delay-jump", OPENBLAS_CORETYPE=kernel,
-                            **{numerics.MODE_ENV: "host"})["digest"]
-               for kernel in KERNELS if _runnable(kernel)}
+    digests: dict[str, str] = {}
+    for kernel in sorted(filter(_runnable, KERNELS), key=UNPINNED_ORDER.index):
+        digests[kernel] = _sil("delay-jump", OPENBLAS_CORETYPE=kernel,
+                               **{numerics.MODE_ENV: "host"})["digest"]
+        if len(set(digests.values())) > 1:
+            break  # one difference shows it
     print(digests)
     assert len(set(digests.values())) > 1, digests
