@@ -3,7 +3,9 @@ not ``hil controller``, that speaks the DBC contract (docs/controller-under-test
 rig's bus through the Zenoh link (python-can's ``zenoh`` interface): it pairs each tick's ENCODER
 and GAUGE by their Tick, answers with a DRIVE_CMD stamped with that tick, sends
 HEARTBEAT_CONTROLLER, resets a faulted drive and enables it, and takes the operator's reference
-from ``hil/<rig>/ref``. Its control law is tests.controllers.fixed_smith.
+from ``hil/<rig>/ref``. Its control law is tests.controllers.fixed_smith; its set points are
+clamped to the drive's envelope and the DBC range (controller.commander.SetPointLimiter), so that
+a loop that rings on a stalled host is judged by the rig instead of ending in an encode error.
 
     python -m tests.controllers.external_node --config hil.toml [--set KEY=VALUE ...]
 """
@@ -16,6 +18,7 @@ import time
 
 import can
 
+from controller.commander import SetPointLimiter
 from protocol.frames import DRIVE_STATES, NODE_STATES, FrameChecker, FrameEncoder
 from protocol.operator import decode_ref
 from protocol.sessions import client_session
@@ -42,14 +45,15 @@ def main() -> int:
     running = [True]
     signal.signal(signal.SIGTERM, lambda *_: running.clear())
     try:
-        serve(bus, FixedSmith(cfg), reference, running)
+        serve(bus, FixedSmith(cfg), reference, running, SetPointLimiter.from_config(cfg, TS_S))
     finally:
         bus.shutdown()
         session.close()
     return 0
 
 
-def serve(bus: can.BusABC, law: FixedSmith, reference: list[float], running: list[bool]) -> None:
+def serve(bus: can.BusABC, law: FixedSmith, reference: list[float], running: list[bool],
+          limiter: SetPointLimiter) -> None:
     """One step per tick's sensor pair until ``running`` is emptied."""
     encoder, checker = FrameEncoder(), FrameChecker()
     pending: dict[int, dict[str, float]] = {}
@@ -79,7 +83,7 @@ def serve(bus: can.BusABC, law: FixedSmith, reference: list[float], running: lis
             if held is None:
                 held = sample["ENCODER"]  # no reference yet: hold the arm where it is
             r = reference[-1] if reference else held
-            u = law.step(r, sample["ENCODER"], sample["GAUGE"])
+            u = limiter.limit(tick, law.step(r, sample["ENCODER"], sample["GAUGE"]))
             bus.send(encoder.encode("DRIVE_CMD", ThetaMRef=u, Enable=int(not faulted),
                                     FaultReset=int(faulted), SyncTick=tick))
 
