@@ -65,9 +65,9 @@ def lfilter(b, a, x, zi=None):
 def sosfilt(sos: np.ndarray, x, zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """scipy.signal.sosfilt(sos, x, zi=zi) for a float 1-D ``x``: (output, final state (n, 2))."""
     sos = np.asarray(sos, dtype=float)
-    n_sections = sos.shape[0]
     if sos.ndim != 2 or sos.shape[1] != 6:
         raise ValueError(f"sosfilt: sos must have shape (n, 6), not {sos.shape}")
+    n_sections = sos.shape[0]
     y = np.array(np.asarray(x, dtype=float).reshape(1, -1), dtype=float, order="C")
     state = np.array(np.asarray(zi, dtype=float), order="C")
     if state.shape != (n_sections, 2):

@@ -199,7 +199,7 @@ class FractionalDerivative:
             return float(xs[0]), 0.0, [0.0] * n, [0.0] * n
         # the derivative stage from rest at xs[0], then the sections from rest (as update does)
         d, _ = dsp.lfilter([self._g, -self._g], [1.0, self._a], xs[1:],
-                              zi=[-self._g * xs[0]])
+                           zi=[-self._g * xs[0]])
         sos = np.array([[b0, b1, b2, 1.0, a1, a2] for b0, b1, b2, a1, a2 in self._sections])
         _, zf = dsp.sosfilt(sos, d, np.zeros((n, 2)))
         return (float(xs[-1]), float(d[-1]), [float(z) for z in zf[:, 0]],

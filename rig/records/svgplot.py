@@ -125,7 +125,7 @@ class Axes:
 
     def _element(self, s: Series, box: _Box) -> str:
         stroke = (f'stroke="{color(s.color)}" stroke-width="{s.width:g}" fill="none"'
-                  + (f' stroke-dasharray="{DASHES[s.dash]}"' if DASHES.get(s.dash) else "")
+                  + _dash(s)
                   + (f' stroke-opacity="{s.alpha:g}"' if s.alpha < 1 else ""))
         if s.kind == "span":
             x0, x1 = box.px(s.x)
@@ -234,13 +234,21 @@ def _path(px: np.ndarray, py: np.ndarray) -> str:
                                       strict=True))
 
 
-def nice_ticks(lo: float, hi: float, count: int = TICKS) -> list[float]:
-    """Round tick values (1, 2 or 5 × 10^k apart) inside [lo, hi], about ``count`` of them."""
+def _tick_step(lo: float, hi: float, count: int) -> float | None:
+    """The round step (1, 2 or 5 × 10^k) giving about ``count`` ticks on [lo, hi]; None for an
+    empty or infinite range."""
     raw = (hi - lo) / max(count, 1)
     if not math.isfinite(raw) or raw <= 0:
-        return [lo]
+        return None
     power = 10.0 ** math.floor(math.log10(raw))
-    step = next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
+    return next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
+
+
+def nice_ticks(lo: float, hi: float, count: int = TICKS) -> list[float]:
+    """Round tick values (1, 2 or 5 × 10^k apart) inside [lo, hi], about ``count`` of them."""
+    step = _tick_step(lo, hi, count)
+    if step is None:
+        return [lo]
     first = math.ceil(lo / step - 1e-9)
     values = [k * step for k in range(first, math.floor(hi / step + 1e-9) + 1)]
     return [0.0 if abs(v) < step * 1e-9 else v for v in values]
@@ -251,26 +259,32 @@ def tick_label(value: float, step: float) -> str:
     return f"{value:.{decimals}f}"
 
 
+def _linear_ticks(lo: float, hi: float) -> tuple[list[float], list[str]]:
+    """Tick values on [lo, hi] and their labels, with as many decimals as the step needs."""
+    step = _tick_step(lo, hi, TICKS) or 1.0
+    values = nice_ticks(lo, hi)
+    return values, [tick_label(v, step) for v in values]
+
+
+def _log_ticks(lo: float, hi: float) -> tuple[list[float], list[str]]:
+    """Ticks of a log axis on [lo, hi] (log10 of the values): the decades, or round values of
+    the log within less than a decade."""
+    decades = [float(k) for k in range(math.ceil(lo), math.floor(hi) + 1)]
+    if len(decades) >= 2:
+        return decades, [f"1e{int(k)}" for k in decades]
+    values = nice_ticks(lo, hi)
+    return values, [f"{10.0 ** v:.3g}" for v in values]
+
+
 def _grid_and_ticks(box: _Box, log_y: bool) -> list[str]:
     out = []
-    xs = nice_ticks(*box.xlim)
-    step_x = xs[1] - xs[0] if len(xs) > 1 else 1.0
     bottom = box.top + box.height
-    for x, px in zip(xs, box.px(np.array(xs)).tolist(), strict=True):
+    xs, x_labels = _linear_ticks(*box.xlim)
+    for label, px in zip(x_labels, box.px(np.array(xs)).tolist(), strict=True):
         out.append(f'<path d="M{px:.1f} {box.top:.1f}V{bottom:.1f}" stroke="#ddd"/>')
-        out.append(_text(px, bottom + 14, tick_label(x, step_x), "middle"))
-    if log_y:
-        lo, hi = box.ylim
-        ys = [float(k) for k in range(math.ceil(lo), math.floor(hi) + 1)]
-        labels = [f"1e{int(k)}" for k in ys]
-        if len(ys) < 2:  # less than a decade: round values of the log
-            ys = nice_ticks(lo, hi)
-            labels = [f"{10.0 ** y:.3g}" for y in ys]
-    else:
-        ys = nice_ticks(*box.ylim)
-        step_y = ys[1] - ys[0] if len(ys) > 1 else 1.0
-        labels = [tick_label(y, step_y) for y in ys]
-    for label, py in zip(labels, box.py(np.array(ys)).tolist(), strict=True):
+        out.append(_text(px, bottom + 14, label, "middle"))
+    ys, y_labels = (_log_ticks if log_y else _linear_ticks)(*box.ylim)
+    for label, py in zip(y_labels, box.py(np.array(ys)).tolist(), strict=True):
         out.append(f'<path d="M{box.left:.1f} {py:.1f}H{box.left + box.width:.1f}" '
                    'stroke="#ddd"/>')
         out.append(_text(box.left - 4, py + 4, label, "end"))
@@ -293,11 +307,15 @@ def _legend(box: _Box, labelled: list[Series]) -> list[str]:
             out.append(f'<rect x="{x0 + 6:.1f}" y="{y - 4:.1f}" width="20" height="8" '
                        f'fill="{color(s.color)}" fill-opacity="{s.alpha:g}"/>')
         else:
-            dash = f' stroke-dasharray="{DASHES[s.dash]}"' if DASHES.get(s.dash) else ""
             out.append(f'<path d="M{x0 + 6:.1f} {y:.1f}h20" stroke="{color(s.color)}" '
-                       f'stroke-width="{max(s.width, 1):g}"{dash}/>')
+                       f'stroke-width="{max(s.width, 1):g}"{_dash(s)}/>')
         out.append(_text(x0 + 30, y + 4, s.label or "", "start", size=FONT_PX - 1))
     return out
+
+
+def _dash(s: Series) -> str:
+    """The stroke-dasharray attribute of a dashed or dotted series, else nothing."""
+    return f' stroke-dasharray="{DASHES[s.dash]}"' if DASHES.get(s.dash) else ""
 
 
 def _text(x: float, y: float, text: str, anchor: str, size: int = FONT_PX) -> str:
