@@ -11,6 +11,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -24,6 +25,25 @@ DATA = REPO.parent / "shared" / "data"  # the reference traces beside the clone,
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)  # pytest -n: gw0, gw1, ...
 _ports = itertools.count(41000 + (_WORKER % 6) * 4000 + (os.getpid() % 100) * 20)
 """Up to six xdist workers have 4000 ports each; two sessions on one host differ by pid."""
+
+
+_RERUN_WHY: list[tuple[str, str]] = []
+"""(test, first line of its failure) of every rerun attempt, for the terminal summary."""
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.outcome == "rerun":
+        crash = getattr(report.longrepr, "reprcrash", None)
+        why = crash.message if crash is not None else str(report.longrepr)
+        _RERUN_WHY.append((report.nodeid, " ".join(why.split())[:400]))
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """Why each rerun test failed before its rerun (-rR names it, without the reason)."""
+    if _RERUN_WHY:
+        terminalreporter.section("why each rerun attempt failed")
+        for nodeid, why in _RERUN_WHY:
+            terminalreporter.line(f"{nodeid}: {why}")
 
 
 @pytest.fixture

@@ -11,7 +11,10 @@ reproduces).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -27,13 +30,19 @@ SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml")
 # one rerun: a scenario runs in real time on a shared 2-core VM whose scheduling stalls of up to
 # 0.6 s (a controller that falls behind by more than the link delay) are not the rig's to remove
 pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1)]
-# SIL/HIL agreement: lock values (the HIL round trip carries the transport jitter of the link)
-AGREE_OMEGA_PCT, AGREE_TAU_PCT, AGREE_SETTLING_S = 0.3, 2.0, 0.5
-# ... and settling within AGREE_SETTLING_S or this share of SIL's, whichever is larger: a lightly
-# damped ring (the paper's tuning, zeta ~ 0.06, settling ~6.5 s) leaves its 5 % band at a peak,
-# peaks are 0.27 s apart and each ~17 % below the one before, so a 20-40 % difference in ring
-# amplitude (stick-slip, noise) moves its settling by one or two half periods
+# SIL/HIL agreement: first lock values, each with its own draw of the gauge noise (HIL locks of ω
+# scatter ~0.06 % sd about the truth, SIL's one draw is ~0.09 % above it) and the HIL round trip
+# the transport jitter of the link
+AGREE_OMEGA_PCT, AGREE_TAU_PCT, AGREE_SETTLING_S = 0.4, 2.0, 0.5
+# ... and settling within AGREE_SETTLING_S or this share of SIL's, whichever is larger
 AGREE_SETTLING_REL = 0.1
+# A move that overshoots beyond the settling band rings (the paper's tuning, zeta ~ 0.06: ~50 %
+# overshoot, settling ~6.5 s, the ring near the band for seconds): its settling time is known
+# only to within the time its envelope needs to shrink by AGREE_RING_RATIO (stick-slip and the
+# link's timing change the ring's amplitude; HIL runs settle 0.0-1.0 s before SIL), while its
+# overshoot is well defined and agrees within AGREE_OVERSHOOT_REL
+SETTLING_BAND_PCT, AGREE_RING_RATIO, AGREE_OVERSHOOT_REL = 5.0, 2.0, 0.1
+HOST_TIMING = ("tick_lateness_p99_us", "tick_lateness_max_us", "controller_answer_p99_ms")
 REPLAYED = "paper-nominal"  # the scenario whose run is also replayed (hil replay)
 
 
@@ -48,13 +57,25 @@ def bus_sets(hil_config) -> list[str]:
 def test_scenario_over_bus_and_link(name, hil_rig, hil_config):
     run = hil_rig.run(name, *bus_sets(hil_config))
     hil = run.body
-    assert run.passed, run.failed()
-    assert hil["bus"]["lost_frames"] == 0 or name in ("link-loss", "controller-restart")
-    if any(e.kind == "controller_restart" for e in scenario.load(name).events):
-        return  # a process kill has no SIL counterpart
-    check_agreement(json.loads((GOLDEN / f"{name}.json").read_text()), hil)  # SIL as it is today
+    with host_timing_told(hil):
+        assert run.passed, run.failed()
+        assert hil["bus"]["lost_frames"] == 0 or name in ("link-loss", "controller-restart")
+        if any(e.kind == "controller_restart" for e in scenario.load(name).events):
+            return  # a process kill has no SIL counterpart
+        check_agreement(json.loads((GOLDEN / f"{name}.json").read_text()), hil)  # SIL today
     if name == REPLAYED:
         check_replay(run.folder)
+
+
+@contextlib.contextmanager
+def host_timing_told(hil: dict) -> Iterator[None]:
+    """A failure inside says first how late the rig's ticks and the controller's answers were
+    (a host stall, or the rig), as the log shows only its first line for a rerun attempt."""
+    try:
+        yield
+    except AssertionError as failure:
+        timing = {k: round(hil["timing"][k]) for k in HOST_TIMING if k in hil.get("timing", {})}
+        raise AssertionError(f"host timing {timing}: {failure}") from None
 
 
 def check_agreement(sil: dict, hil: dict) -> None:
@@ -67,13 +88,26 @@ def check_agreement(sil: dict, hil: dict) -> None:
         assert hil["estimates"][est], f"SIL locks {est}, the HIL run never did"
         a, b = sil["estimates"][est][0]["value"], hil["estimates"][est][0]["value"]
         assert abs(b / a - 1) * 100 <= tol, (est, a, b)
-    s_sil = sil["summary"]["moves.settling_excess_s_max"]
-    s_hil = hil["summary"]["moves.settling_excess_s_max"]
-    assert (s_sil is None) == (s_hil is None), (s_sil, s_hil)
-    if s_sil is not None:
-        assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), \
-            (s_sil, s_hil)
+    check_settling(sil["summary"], hil["summary"])
 
+
+def check_settling(sil: dict, hil: dict) -> None:
+    """The settling figures of two summaries agree (a figure on one side only disagrees):
+    within AGREE_SETTLING_S or AGREE_SETTLING_REL of SIL's, and for a ringing design within
+    the time SIL's ring envelope takes to shrink by AGREE_RING_RATIO, its overshoot within
+    AGREE_OVERSHOOT_REL."""
+    s_sil, s_hil = sil["moves.settling_excess_s_max"], hil["moves.settling_excess_s_max"]
+    assert (s_sil is None) == (s_hil is None), (s_sil, s_hil)
+    if s_sil is None:
+        return
+    tol = max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil)
+    overshoot = sil["moves.overshoot_pct_max"]
+    if overshoot > SETTLING_BAND_PCT:
+        decay_per_s = math.log(overshoot / SETTLING_BAND_PCT) / s_sil  # overshoot -> band
+        tol = max(tol, math.log(AGREE_RING_RATIO) / decay_per_s)
+        assert hil["moves.overshoot_pct_max"] == pytest.approx(
+            overshoot, rel=AGREE_OVERSHOOT_REL), (overshoot, hil["moves.overshoot_pct_max"])
+    assert abs(s_hil - s_sil) <= tol, (s_sil, s_hil, tol)
 
 def check_replay(folder: Path) -> None:
     """``hil replay`` of the run just recorded (in this process: its imports are done): the same

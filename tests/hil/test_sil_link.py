@@ -25,10 +25,9 @@ from rig.runs.evaluate import evaluate_sil
 from rig.runs.sil import simulate
 from tests.hil.test_scenarios import (
     AGREE_OMEGA_PCT,
-    AGREE_SETTLING_REL,
-    AGREE_SETTLING_S,
     AGREE_TAU_PCT,
     bus_sets,
+    check_settling,
 )
 
 LINK_SETS = ("link.jitter_s=0.01", "link.loss=0.02", "supervisor.error_threshold_rad=0.01")
@@ -83,6 +82,4 @@ def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
         # settles into it is a knife edge (1.0 or 3.8 s by the last draws), so compare the ripple
         assert r_hil == pytest.approx(r_sil, rel=AGREE_RIPPLE_REL), (r_sil, r_hil)
         return
-    s_sil = sil["summary"]["moves.settling_excess_s_max"]
-    s_hil = hil["summary"]["moves.settling_excess_s_max"]
-    assert abs(s_hil - s_sil) <= max(AGREE_SETTLING_S, AGREE_SETTLING_REL * s_sil), (s_sil, s_hil)
+    check_settling(sil["summary"], hil["summary"])
