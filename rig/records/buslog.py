@@ -9,6 +9,7 @@ restamped with its due tick (its SyncTick): a replay applies it at that tick, no
 
 from __future__ import annotations
 
+import re
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,6 +25,9 @@ BUS_LOG = "bus.log"
 """A run folder's bus log unless ``hil run --bus-log NAME`` names another (its suffix is its
 format)."""
 SUFFIXES = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
+_FRAME_LINE = re.compile(
+    r"\((\d+\.\d+)\) \S+ [0-9A-Fa-f]{3,8}#(?:[0-9A-Fa-f]{2}){0,8}(?: [RT])?\n?")
+"""A classic frame as python-can's candump writer puts it: stamp, channel, id#data, direction."""
 MF4_HINT = ".mf4 needs the optional asammdf package: pip install 'flexhil[mf4]'"
 
 
@@ -129,7 +133,27 @@ def _candump(path: Path, skipped: list[int]) -> Iterator[can.Message]:
 
 def count_frames(path: str | Path, t0_wall: float, t1_wall: float) -> int:
     """Frames of the log stamped within [t0, t1] (wall clock [s]); 0 without a log. The gateway
-    logs from its start to its stop, a scenario is the part in between."""
-    if not Path(path).is_file():
+    logs from its start to its stop, a scenario is the part in between. A candump log is counted
+    from its stamps alone (:func:`candump_stamps`, ~5x faster than building every Message)."""
+    path = Path(path)
+    if not path.is_file():
         return 0
-    return sum(t0_wall <= frame.timestamp <= t1_wall for frame in frames(path))
+    check_format(path, "CAN log")
+    stamps = candump_stamps(path) if path.suffix.lower() == ".log" else (
+        frame.timestamp for frame in frames(path))
+    return sum(t0_wall <= stamp <= t1_wall for stamp in stamps)
+
+
+def candump_stamps(path: Path) -> Iterator[float]:
+    """The stamp [s] of each frame of a candump log, as :func:`frames` reads them: a line in the
+    shape the gateway writes is taken at sight, any other is left to python-can's reader."""
+    with path.open(errors="replace") as fh:
+        for line in fh:
+            plain = _FRAME_LINE.fullmatch(line)
+            if plain:
+                yield float(plain[1])
+                continue
+            try:
+                yield from (frame.timestamp for frame in CanutilsLogReader(_Lines([line])))  # type: ignore[arg-type]
+            except (ValueError, IndexError):
+                continue

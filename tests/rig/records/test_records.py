@@ -9,6 +9,8 @@ import sys
 import can
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from emulator.truth import TruthRow
 from protocol import mf4
@@ -74,6 +76,25 @@ def test_a_bus_log_with_bad_lines_skips_and_counts_them(tmp_path):
     skipped: list[int] = []
     assert len(list(buslog.frames(path, skipped))) == 5
     assert skipped == [3, 5, 8]
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cuts=st.lists(st.tuples(st.integers(0, 9), st.integers(0, 40)), max_size=4),
+       garbage=st.lists(st.text(alphabet="()0123456789.abx vcan#R\u00ff", max_size=30)
+                        | st.builds("({}) vcan0 {}#{}".format, st.sampled_from(["1000.5", "x"]),
+                                    st.text("0123456789abcxR", max_size=4),
+                                    st.text("0123456789abR#", max_size=6)), max_size=3))
+def test_a_candump_log_counts_the_frames_its_reader_reads(tmp_path, cuts, garbage):
+    """count_frames reads a candump log's stamps alone: it counts what buslog.frames reads,
+    with lines cut anywhere (a killed process) and garbage between them."""
+    path = tmp_path / "bus.log"
+    write_log(path, 10)
+    lines = path.read_text().splitlines()
+    for at, length in cuts:
+        lines[at] = lines[at][:length]
+    path.write_text("\n".join(lines + garbage) + "\n")
+    assert buslog.count_frames(path, 0.0, 2000.0) == len(list(buslog.frames(path)))
 
 
 def test_a_bus_log_of_an_unknown_format_is_refused_in_one_line(tmp_path):
