@@ -9,12 +9,14 @@ import os
 import subprocess
 import sys
 import time
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import can
 import pytest
+import tomli_w
 
 from protocol.bus import open_bus
 from rig import config
@@ -102,6 +104,19 @@ def test_bus(bus_cfg: dict):
     bus = open_bus(bus_cfg)
     yield bus
     bus.shutdown()
+
+
+def first_moves(name: str, moves: int, folder: Path) -> Path:
+    """A file of bundled scenario ``name`` cut before its move number ``moves`` + 1 (its
+    duration ends where that move would start): the same plant, link, moves and expectations in
+    less time, for a test of a mechanism that needs a tuned move, not the whole regression case."""
+    body = tomllib.loads((REPO / "scenarios" / f"{name}.toml").read_text())
+    body["scenario"]["duration_s"] = body["moves"][moves]["at_s"]
+    body["scenario"]["name"] = f"{name}-first-{moves}"
+    body["moves"] = body["moves"][:moves]
+    path = folder / f"{name}-first-{moves}.toml"
+    path.write_text(tomli_w.dumps(body))
+    return path
 
 
 def start_hil(*args: str, port: int, log: Path) -> subprocess.Popen:

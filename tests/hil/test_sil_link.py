@@ -2,9 +2,10 @@
 link as the gateway applies it (rig.link.simlink) and draws each frame's jitter and loss from the
 same seed and key (its CAN id and rig tick). Its tick 0 set to the rig tick the HIL run's scenario
 started at (``sil.first_tick``), SIL's frames get the draws the HIL run's got, and one ``hil run``
-of paper-nominal agrees with that ``hil sim`` within the suite's SIL/HIL tolerances
-(tests/hil/test_scenarios.py), and on the link's own figures: the round trip the gateway restamps
-(due tick - answered tick) and the share of the run's ticks whose sensors the controller missed.
+of paper-nominal's first two moves agrees with that ``hil sim`` within the suite's SIL/HIL
+tolerances (tests/hil/test_scenarios.py), and on the link's own figures: the round trip the
+gateway restamps (due tick - answered tick) and the share of the run's ticks whose sensors the
+controller missed.
 
 The supervisor's error threshold is raised to 0.01 rad (as for host stalls without a playout
 lead, tests/rig/runs/test_sil_stalls.py): at the default 0.006 rad the jitter's prediction-error
@@ -23,6 +24,7 @@ from protocol.timing import TS_S
 from rig.records import tickcsv, trace
 from rig.runs.evaluate import evaluate_sil
 from rig.runs.sil import simulate
+from tests.conftest import first_moves
 from tests.hil.test_scenarios import (
     AGREE_OMEGA_PCT,
     AGREE_TAU_PCT,
@@ -42,12 +44,13 @@ pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(rerun
               pytest.mark.realtime("a host stall longer than the playout lead moves set points")]
 
 
-def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config) -> None:
-    run = hil_rig.run("paper-nominal", *bus_sets(hil_config), *LINK_SETS)
+def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config, tmp_path) -> None:
+    played = str(first_moves("paper-nominal", 2, tmp_path))  # the identifying move, a tuned one
+    run = hil_rig.run(played, *bus_sets(hil_config), *LINK_SETS)
     hil = run.body
     ticks = trace.read(run.folder / "trace.csv")
     first_tick = int(ticks["tick"][0]) - round(float(ticks["t_s"][0]) / TS_S)
-    scen = hil_config.scenario("paper-nominal", (*LINK_SETS, f"sil.first_tick={first_tick}"))
+    scen = hil_config.scenario(played, (*LINK_SETS, f"sil.first_tick={first_tick}"))
     # the run went through: every process to the end, every move scored (a run cut short has
     # figures of the moves it made, which could agree with SIL's); paper-nominal's expectations
     # are for the nominal link and not met on this one, in SIL either, so not asserted here

@@ -1,6 +1,7 @@
 """The rig and the console on two hosts: two network namespaces joined by a veth pair (made and
-removed here; skipped where namespaces cannot be made), ``hil rig`` in one and ``hil run
-paper-nominal --rig`` in the other over mutual TLS, each host holding only its own keys.
+removed here; skipped where namespaces cannot be made), ``hil rig`` in one and ``hil run --rig``
+of paper-nominal's first two moves in the other over mutual TLS, each host holding only its own
+keys.
 
 It checks the run's expectations on rig time, that nothing was lost, that the link's traffic went
 over the veth, and that the rig service stops cleanly; the figures are printed (-s shows them).
@@ -22,8 +23,10 @@ from pathlib import Path
 import pytest
 import tomli_w
 
+from rig import scenario
 from rig.config import locate
 from rig.security.keys import HOST_FILES
+from tests.conftest import first_moves
 
 pytestmark = [pytest.mark.hil, pytest.mark.slow]
 RIG_ADDRESS, CONSOLE_ADDRESS = "10.77.0.1", "10.77.0.2"
@@ -101,6 +104,8 @@ def test_a_scenario_played_from_the_console_host_passes_on_rig_time(hosts, tmp_p
     assert not (console_host / "keys" / "rig-key.pem").exists()
     assert not (rig_host / "keys" / "console-key.pem").exists()
 
+    played = first_moves("paper-nominal", 2, tmp_path)  # the identifying move and a tuned one
+    duration_s = scenario.load(str(played)).duration_s
     rig_log = (rig_host / "rig.log").open("w")
     service = _exec(rig_ns, rig_host, "rig", "--scenario", "paper-nominal", stdout=rig_log,
                     stderr=subprocess.STDOUT)
@@ -111,7 +116,7 @@ def test_a_scenario_played_from_the_console_host_passes_on_rig_time(hosts, tmp_p
             assert time.monotonic() < end, "hil rig did not come up"
             time.sleep(0.2)
         before = _veth_bytes(console_ns, "veth-con")
-        run = _exec(console_ns, console_host, "run", "paper-nominal", "--rig", ENDPOINT,
+        run = _exec(console_ns, console_host, "run", str(played), "--rig", ENDPOINT,
                     "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         out, err = run.communicate(timeout=240)
         after = _veth_bytes(console_ns, "veth-con")
@@ -130,7 +135,7 @@ def test_a_scenario_played_from_the_console_host_passes_on_rig_time(hosts, tmp_p
     metrics = json.loads((folder / "metrics.json").read_text())
     assert metrics["mode"] == "hil" and not metrics["cut_short"]
     assert metrics["bus"]["lost_frames"] == 0 and metrics["bus"]["bad_frames"] == 0
-    assert metrics["bus"]["frames"] > 0.9 * 34 / 0.002 * 3, "the rig's bus log, fetched"
+    assert metrics["bus"]["frames"] > 0.9 * duration_s / 0.002 * 3, "the rig's bus log, fetched"
     run_json = json.loads((folder / "run.json").read_text())
     assert run_json["t0_tick"] is not None, "evaluated on rig time"
     assert {"truth.csv", "bus.log", "emulator.json", "gateway.json"} <= \
