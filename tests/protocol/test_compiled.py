@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from protocol import compiled, compiled_build
+from tests.conftest import first_moves
 
 CAN_BUILD = importlib.util.find_spec("mypyc") is not None
 RUN = """\
@@ -51,12 +52,18 @@ def test_the_build_matches_the_source() -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not compiled.built_files(compiled.cache_dir()),
                     reason="no compiled build matches the source (python -m protocol.compiled)")
-@pytest.mark.parametrize(("scenario", "overrides"), [
-    ("delay-jump", ()),
-    ("paper-nominal", ("link.jitter_s=0.005", "link.loss=0.02", "gauge.noise_std_nm=0.015")),
+@pytest.mark.parametrize(("scenario", "moves", "overrides"), [
+    ("delay-jump", None, ()),
+    # its noise makes the supervisor refit often (~0.45 s of fits per simulated second)
+    ("paper-nominal", 2, ("link.jitter_s=0.005", "link.loss=0.02", "gauge.noise_std_nm=0.015")),
 ])
 def test_compiled_and_pure_runs_are_bit_identical(tmp_path: Path, scenario: str,
+                                                  moves: int | None,
                                                   overrides: tuple[str, ...]) -> None:
+    """Every trace column, bit for bit: a whole scenario, and the identifying and a tuned move
+    of another on a jittery lossy link with 15x the gauge noise."""
+    if moves is not None:
+        scenario = str(first_moves(scenario, moves, tmp_path))
     fast = _run(tmp_path, "compiled", scenario, *overrides)
     pure = _run(tmp_path, "pure", scenario, *overrides)
     assert str(fast.pop("mode")) == "compiled"
