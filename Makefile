@@ -24,9 +24,12 @@ lock:
 	$(VENV)/bin/pip-compile -q --upgrade $(LOCKED) -o $(LOCK) pyproject.toml
 
 ## the per-tick modules compiled (protocol.compiled); a no-op while the build matches the source,
-## and the pure-Python modules run if it cannot be made
+## and the pure-Python modules run if it cannot be made; then the project's own .pyc files (an
+## editable install has none, and a host with PYTHONDONTWRITEBYTECODE never writes them)
+PACKAGES := controller emulator protocol rig tests benchmarks
 compiled: $(STAMP)
 	-$(PY) -m protocol.compiled
+	$(PY) -m compileall -q -j 0 $(PACKAGES)
 
 setup: $(STAMP) compiled
 
