@@ -1,5 +1,6 @@
 # Every target creates .venv/ on first use and installs into it exactly what requirements.lock
-# pins (hashes checked, the toolchain included), then the project itself (editable).
+# pins (hashes checked, the toolchain included), then the project itself (editable); the
+# dependencies' .pyc files are made afterwards on every core (pip makes them on one).
 VENV   := .venv
 PY     := $(VENV)/bin/python
 HIL    := $(VENV)/bin/hil
@@ -12,7 +13,8 @@ LOCKED := --generate-hashes --allow-unsafe --strip-extras --all-build-deps --no-
 
 $(STAMP): pyproject.toml $(LOCK)
 	python3 -m venv $(VENV)
-	$(PY) -m pip install -q --require-hashes --no-deps -r $(LOCK)
+	$(PY) -m pip install -q --no-compile --require-hashes --no-deps -r $(LOCK)
+	-$(PY) -m compileall -q -j 0 $$($(PY) -c 'import sysconfig; print(sysconfig.get_path("purelib"))') > /dev/null
 	PYTHONWARNINGS=ignore $(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	$(PY) -m pip check
 	touch $(STAMP)
