@@ -24,7 +24,8 @@ NO_ROUTE = (errno.ENODEV, errno.ENETUNREACH, errno.EADDRNOTAVAIL)
 
 
 def open_bus(bus_cfg: dict[str, Any], own_ids: Iterable[int] = ()) -> can.BusABC:
-    """A python-can bus for ``bus_cfg`` = {interface, channel, port, bitrate}; raises LinkError
+    """A python-can bus for ``bus_cfg`` = {interface, channel, port, receive_buffer_kib, ...};
+    raises LinkError
     (one line, with what to do where it is known) when the backend cannot open it. ``own_ids``:
     the ids only this node sends, which a udp_multicast bus then drops unread when they loop
     back (protocol.udpbus); a node still filters its echoes itself (``OwnEchoFilter``), for the
@@ -48,7 +49,8 @@ def open_bus(bus_cfg: dict[str, Any], own_ids: Iterable[int] = ()) -> can.BusABC
 def _open(interface: str, channel: str, bus_cfg: dict[str, Any],
           own_ids: Iterable[int]) -> can.BusABC:
     if interface == "udp_multicast":
-        return RigUdpBus(channel=channel, port=bus_cfg["port"], skip_ids=own_ids, fd=False)
+        return RigUdpBus(channel=channel, port=bus_cfg["port"], skip_ids=own_ids, fd=False,
+                         receive_buffer_bytes=bus_cfg["receive_buffer_kib"] * 1024)
     if interface == "socketcan":
         return can.Bus(interface="socketcan", channel=channel)
     if interface == "virtual":

@@ -9,6 +9,10 @@ queued without a select() (it waits in one only when nothing is), peeks at the i
 datagram and drops those in ``skip_ids`` before a Message is built (~12 µs); the rest become
 the Messages python-can's receive gives. The wire format is python-can's, unchanged: stock
 udp_multicast peers and tools share the bus.
+
+Its socket gets the receive buffer ``bus.receive_buffer_kib`` asks for: the kernel's default
+(~208 KiB: 256 datagrams) fills in ~0.1 s of the rig's traffic, so a process the host stalls
+for longer than that lost frames (the kernel's UDP RcvbufErrors).
 """
 
 from __future__ import annotations
@@ -33,10 +37,12 @@ class RigUdpBus(UdpMulticastBus):
     ``skipped``)."""
 
     def __init__(self, channel: str, port: int, skip_ids: Iterable[int] = (),
-                 **kwargs: Any) -> None:
+                 receive_buffer_bytes: int = 0, **kwargs: Any) -> None:
         super().__init__(channel=channel, port=port, **kwargs)
         self.skip_ids = frozenset(skip_ids)
         self.skipped = 0
+        if receive_buffer_bytes:
+            grow_receive_buffer(self._multicast._socket, receive_buffer_bytes)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         sock = self._multicast._socket
@@ -93,3 +99,18 @@ def frame_id(datagram: bytes) -> int | None:
     if width is None or at + 1 + width > len(datagram):
         return None
     return int.from_bytes(datagram[at + 1:at + 1 + width], "big")
+
+
+def grow_receive_buffer(sock: socket.socket, size_bytes: int) -> int:
+    """Ask for a receive buffer of ``size_bytes`` beyond the host's cap where this process may
+    (SO_RCVBUFFORCE, CAP_NET_ADMIN), else up to the cap (SO_RCVBUF, net.core.rmem_max); returns
+    the buffer the kernel gives (Linux counts its bookkeeping in: about twice what was asked)."""
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, size_bytes)
+            break
+        except OSError:
+            continue
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)

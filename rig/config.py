@@ -32,6 +32,7 @@ RULES: dict[str, tuple[type, Any]] = {
     "bus.channel": (str, "nonempty"),
     "bus.port": (int, (1024, 65535)),
     "bus.bitrate": (int, (10_000, 1_000_000)),
+    "bus.receive_buffer_kib": (int, (0, 65536)),
     "timing.watchdog_s": (float, (0.004, 10.0)),
     "timing.set_point_max_lead_s": (float, (0.004, 10.0)),
     "timing.sensor_stale_s": (float, (0.002, 10.0)),

@@ -16,7 +16,8 @@ import sys
 from protocol.bus import open_bus
 from protocol.errors import LinkError
 try:
-    open_bus({"interface": "udp_multicast", "channel": sys.argv[1], "port": 43990})
+    open_bus({"interface": "udp_multicast", "channel": sys.argv[1], "port": 43990,
+              "receive_buffer_kib": 0})
 except LinkError as err:
     print(err)
     sys.exit(3)

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from protocol.bus import open_bus
 from protocol.udpbus import frame_id
+from rig import config
 from rig.testing.setup import free_port
 
 GROUP = "239.74.163.2"
@@ -36,7 +37,8 @@ def test_frame_id_of_what_is_no_frame_is_none(datagram):
 
 @pytest.fixture
 def buses():
-    cfg = {"interface": "udp_multicast", "channel": GROUP, "port": free_port(socket.SOCK_DGRAM)}
+    cfg = {"interface": "udp_multicast", "channel": GROUP, "port": free_port(socket.SOCK_DGRAM),
+           "receive_buffer_kib": 0}
     node = open_bus(cfg, own_ids={0x080, 0x181})
     stock = can.Bus(interface="udp_multicast", channel=GROUP, port=cfg["port"], fd=False)
     yield node, stock
@@ -78,3 +80,28 @@ def test_a_wait_returns_at_its_timeout_when_only_own_frames_come(buses):
     stock.send(can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=False))
     got = node.recv(1.0)
     assert got is not None and got.arbitration_id == 0x101
+
+
+STALLED_FRAMES = 2000
+"""~0.9 s of the rig bus's traffic (three sensor frames and a command each 2 ms)."""
+
+
+def test_what_comes_while_a_node_stalls_waits_in_its_receive_buffer():
+    """The default config's buffer keeps the frames sent while a node does not read (a host
+    stall); the kernel's default one keeps only the first 256 or so."""
+    port = free_port(socket.SOCK_DGRAM)
+    cfg = {**config.load()["bus"], "channel": GROUP, "port": port}
+    stalled, small, sender = open_bus(cfg), open_bus({**cfg, "receive_buffer_kib": 0}), \
+        open_bus({**cfg, "receive_buffer_kib": 0})
+    try:
+        for k in range(STALLED_FRAMES):
+            sender.send(can.Message(arbitration_id=0x181, data=k.to_bytes(8, "big"),
+                                    is_extended_id=False))
+        kept = [int.from_bytes(m.data, "big") for m in _received(stalled, 1.0)]
+        kept_small = len(_received(small, 1.0))
+        granted = stalled._multicast._socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    finally:
+        for bus in (stalled, small, sender):
+            bus.shutdown()
+    assert kept == list(range(STALLED_FRAMES)), (len(kept), f"receive buffer {granted} B")
+    assert kept_small < STALLED_FRAMES / 2
