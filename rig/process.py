@@ -4,6 +4,7 @@ real-time tuning of its scheduling, stopping on SIGINT / SIGTERM, timestamped lo
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import os
 import signal
@@ -11,6 +12,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from typing import NoReturn
 
 PR_SET_TIMERSLACK, PR_SET_PDEATHSIG = 29, 1
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -85,6 +87,20 @@ class Interrupts:
     def __call__(self) -> bool:
         """True once a signal came."""
         return self.interrupted is not None
+
+
+def leave(code: int) -> NoReturn:
+    """End this process with ``code`` once its work is done and written, without the
+    interpreter's finalization: Zenoh's runtime threads may still call into Python while it
+    finalizes, and glibc then aborts the process ("FATAL: exception not rethrown", SIGABRT).
+    The exit handlers run first (multiprocessing's cleanup of a fit worker's queues)."""
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def stop_on_signals(stop: Callable[[], None]) -> None:

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from protocol.errors import HilError
-from rig.process import die_with_parent
+from rig.process import die_with_parent, leave
 
 SUBCOMMANDS = ("init", "run", "sim", "sweep", "replay", "rig", "emulator", "gateway",
                "controller", "console", "fault", "identify", "design", "bench", "keys")
@@ -59,16 +59,21 @@ class _Version(argparse.Action):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """The ``hil`` command; as a program (``argv`` None) one that opened a Zenoh session ends
+    without the interpreter's finalization (rig.process.leave)."""
     die_with_parent()
     words = list(sys.argv[1:] if argv is None else argv)
     args = build_parser(_command(words)).parse_args(words)
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
     except HilError as err:
         print(f"error: {err}", file=sys.stderr)
-        return err.exit_code
+        status = err.exit_code
     except KeyboardInterrupt:
-        return 130
+        status = 130
+    if argv is None and "zenoh" in sys.modules:
+        leave(status)
+    return status
 
 
 if __name__ == "__main__":
