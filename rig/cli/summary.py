@@ -88,6 +88,12 @@ def _print_table(body: dict[str, Any]) -> None:
                       f"p99 {timing['controller_step_p99_us']:.1f} µs")
     for move in body.get("incomplete_moves", []):
         console.print(f"move at {move['start_s']:g} s not scored: {move['why']}")
+    realtime = body.get("realtime", {})
+    if not realtime.get("held", True):
+        console.print(f"host stall: the rig's clock fell {realtime['tick_lateness_max_s']:.2f} s "
+                      f"behind real time, more than the {realtime['bound_s']:g} s the run absorbs "
+                      "(link.playout_lead_s, timing.watchdog_s): the host decided this run as "
+                      "much as the controller; play it again on a quieter host")
 
 
 def check_junit(path: str | None) -> None:

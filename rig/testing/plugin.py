@@ -49,6 +49,24 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.flaky(reruns=reruns, reruns_delay=2))
 
 
+REPLAYED = "hil_host_stall_replay"  # the user property of a run played again (hil_rig.run)
+_replays: list[str] = []
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.when == "call":  # also the reports of pytest-xdist's workers
+        _replays.extend(f"{report.nodeid}: {line}" for name, line in report.user_properties
+                        if name == REPLAYED)
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """The HIL runs played again because the host stopped the rig (HilRig.run)."""
+    if _replays:
+        terminalreporter.section("HIL runs played again after a host stall")
+        for line in dict.fromkeys(_replays):  # a rerun's report holds the earlier lines too
+            terminalreporter.line(line)
+
+
 @pytest.fixture
 def hil_config(request: pytest.FixtureRequest) -> HilConfig:
     """The rig folder's configuration (its hil.toml, else the bundled one) with a bus port and
@@ -73,13 +91,15 @@ def hil_sil(hil_config: HilConfig, tmp_path: Path) -> Callable[..., RunResult]:
 
 
 @pytest.fixture
-def hil_rig(hil_config: HilConfig, tmp_path: Path) -> Iterator[Any]:
+def hil_rig(hil_config: HilConfig, tmp_path: Path, request: pytest.FixtureRequest
+            ) -> Iterator[Any]:
     """The test's rig (rig.testing.rig.HilRig): ``start()`` gateway, emulator and controller
     and drive them (``reference``, ``fault``, ``telemetry``), or ``run(scenario)`` a whole HIL
     run; every process is stopped at teardown."""
     from rig.testing.rig import HilRig
 
-    rig = HilRig(hil_config, tmp_path)
+    rig = HilRig(hil_config, tmp_path,
+                 lambda line: request.node.user_properties.append((REPLAYED, line)))
     try:
         yield rig
     finally:

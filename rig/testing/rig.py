@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +36,9 @@ class RigError(HilError):
 class HilRig:
     """Processes of one test, in ``workdir`` (logs ``<name>.log``)."""
 
-    def __init__(self, setup: HilConfig, workdir: Path) -> None:
-        self.setup, self.workdir = setup, workdir
+    def __init__(self, setup: HilConfig, workdir: Path,
+                 on_replay: Callable[[str], None] = print) -> None:
+        self.setup, self.workdir, self.on_replay = setup, workdir, on_replay
         self.cfg = setup.cfg
         self.keys = LinkKeys.from_channel(f"hil/{self.cfg['rig']['name']}")
         self.procs: dict[str, subprocess.Popen] = {}
@@ -139,16 +141,31 @@ class HilRig:
 
     # -- a whole run ----------------------------------------------------------------------------
 
-    def run(self, scenario: str | Path, *sets: str, runs: Path | None = None) -> RunResult:
+    def run(self, scenario: str | Path, *sets: str, runs: Path | None = None,
+            stall_replays: int = 0) -> RunResult:
         """A ``hil run`` of ``scenario`` on the test's ports (every process started and stopped
-        by it; not together with :meth:`start`), ``sets`` as ``--set`` items."""
+        by it; not together with :meth:`start`), ``sets`` as ``--set`` items. A run during
+        which the host stopped the rig for longer than it absorbs (RunResult.host_stall_s)
+        judges nothing: it is played again, up to ``stall_replays`` times, each replay told to
+        ``on_replay`` (the plugin lists them in the terminal summary)."""
         from rig.runs.pipeline import run_hil
 
         if any(p.poll() is None for p in self.procs.values()):
             raise RigError("hil_rig.run() starts its own processes: stop_all() first")
         setup = self.setup.with_sets(*sets)
         scen = setup.scenario(str(scenario), sets)
-        with contextlib.chdir(setup.folder):  # its processes run in the rig folder, as start()'s
-            body, folder = run_hil(scen, setup.cfg, str(setup.path), setup.overrides,
-                                   (runs or self.workdir / "runs").resolve())
-        return RunResult(body, folder)
+        root = (runs or self.workdir / "runs").resolve()
+
+        def play() -> RunResult:
+            with contextlib.chdir(setup.folder):  # its processes run in the rig folder
+                return RunResult(*run_hil(scen, setup.cfg, str(setup.path), setup.overrides,
+                                          root))
+
+        result = play()
+        for _ in range(stall_replays):
+            if result.host_stall_s is None:
+                break
+            self.on_replay(f"{scen.name}: played again, the rig's clock fell "
+                           f"{result.host_stall_s:.2f} s behind real time ({result.folder})")
+            result = play()
+        return result

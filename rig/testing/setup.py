@@ -69,6 +69,13 @@ class RunResult:
     def passed(self) -> bool:
         return bool(self.body.get("passed"))
 
+    @property
+    def host_stall_s(self) -> float | None:
+        """How far the rig's clock fell behind real time [s], when that was more than the run
+        absorbs (rig.runs.evaluate.realtime_held); None when it kept real time."""
+        realtime = self.body.get("realtime", {})
+        return None if realtime.get("held", True) else realtime["tick_lateness_max_s"]
+
     def failed(self) -> list[dict[str, Any]]:
         """The expectations that did not hold, and the run itself when it was cut short (why,
         and the log of the traceback when an exception cut it: rig.runs.guard)."""

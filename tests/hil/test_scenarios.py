@@ -22,14 +22,18 @@ import pytest
 from protocol.bus import bus_from_env
 from rig import scenario
 from rig.cli.main import main as hil_main
+from rig.testing.setup import RunResult
 from tests.conftest import REPO
 from tests.rig.runs.test_sil_scenarios import GOLDEN
 
 SCENARIOS = sorted(p.stem for p in (REPO / "scenarios").glob("*.toml")
                    if not scenario.load(str(p)).sweep_axes)  # a map is hil sweep's, not a run's
-# one rerun: a scenario runs in real time on a shared 2-core VM whose scheduling stalls of up to
-# 0.6 s (a controller that falls behind by more than the link delay) are not the rig's to remove
-pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(reruns=1)]
+# A run that failed while the host stopped the rig for longer than it absorbs is played again
+# (up to STALL_REPLAYS times, each listed in the terminal summary); any other failure is rerun
+# once (a shared 2-core VM starves the controller now and then), each rerun's reason listed too
+STALL_REPLAYS = 3
+pytestmark = [pytest.mark.hil, pytest.mark.timeout(900),
+              pytest.mark.flaky(reruns=1, rerun_except="host stall")]
 # SIL/HIL agreement: first lock values, each with its own draw of the gauge noise (HIL locks of ω
 # scatter ~0.06 % sd about the truth, SIL's one draw is ~0.09 % above it) and the HIL round trip
 # the transport jitter of the link
@@ -55,9 +59,9 @@ def bus_sets(hil_config) -> list[str]:
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_over_bus_and_link(name, hil_rig, hil_config):
-    run = hil_rig.run(name, *bus_sets(hil_config))
+    run = hil_rig.run(name, *bus_sets(hil_config), stall_replays=STALL_REPLAYS)
     hil = run.body
-    with host_timing_told(hil):
+    with host_timing_told(run):
         assert run.passed, run.failed()
         assert hil["bus"]["lost_frames"] == 0 or name in ("link-loss", "controller-restart")
         if any(e.kind == "controller_restart" for e in scenario.load(name).events):
@@ -68,14 +72,18 @@ def test_scenario_over_bus_and_link(name, hil_rig, hil_config):
 
 
 @contextlib.contextmanager
-def host_timing_told(hil: dict) -> Iterator[None]:
-    """A failure inside says first how late the rig's ticks and the controller's answers were
-    (a host stall, or the rig), as the log shows only its first line for a rerun attempt."""
+def host_timing_told(run: RunResult) -> Iterator[None]:
+    """A failure inside says first how late the rig's ticks and the controller's answers were,
+    and "host stall" where the host stopped the rig for longer than the run absorbs (the log
+    shows only its first line for a rerun attempt)."""
     try:
         yield
     except AssertionError as failure:
-        timing = {k: round(hil["timing"][k]) for k in HOST_TIMING if k in hil.get("timing", {})}
-        raise AssertionError(f"host timing {timing}: {failure}") from None
+        timing = {k: round(run.body["timing"][k]) for k in HOST_TIMING
+                  if run.body.get("timing", {}).get(k) is not None}
+        stall = "" if run.host_stall_s is None else \
+            f"host stall: the rig's clock fell {run.host_stall_s:.2f} s behind real time; "
+        raise AssertionError(f"{stall}host timing {timing}: {failure}") from None
 
 
 def check_agreement(sil: dict, hil: dict) -> None:

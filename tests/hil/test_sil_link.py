@@ -28,6 +28,7 @@ from tests.conftest import first_moves
 from tests.hil.test_scenarios import (
     AGREE_OMEGA_PCT,
     AGREE_TAU_PCT,
+    STALL_REPLAYS,
     bus_sets,
     check_settling,
 )
@@ -46,7 +47,7 @@ pytestmark = [pytest.mark.hil, pytest.mark.timeout(600), pytest.mark.flaky(rerun
 
 def test_sil_and_hil_agree_on_a_jittery_lossy_link(hil_rig, hil_config, tmp_path) -> None:
     played = str(first_moves("paper-nominal", 2, tmp_path))  # the identifying move, a tuned one
-    run = hil_rig.run(played, *bus_sets(hil_config), *LINK_SETS)
+    run = hil_rig.run(played, *bus_sets(hil_config), *LINK_SETS, stall_replays=STALL_REPLAYS)
     hil = run.body
     ticks = trace.read(run.folder / "trace.csv")
     first_tick = int(ticks["tick"][0]) - round(float(ticks["t_s"][0]) / TS_S)

@@ -48,3 +48,58 @@ def test_hil_rig_drives_live_processes_over_the_link(hil_rig):
     ack = hil_rig.fault("payload", 0.08)
     assert not ack.error and ack.by == "emulator", ack
     assert hil_rig.stop("controller") == 0
+
+
+STALL_REPLAY_TEST = '''
+from pathlib import Path
+
+import rig.runs.pipeline as pipeline
+
+STALLED = {"passed": True, "realtime": {"held": False, "tick_lateness_max_s": 1.5,
+                                        "bound_s": 0.3}}
+CLEAN = {"passed": True, "realtime": {"held": True, "tick_lateness_max_s": 0.02,
+                                      "bound_s": 0.3}}
+
+
+def played(monkeypatch, bodies):
+    calls = []
+
+    def run_hil(*args, **kwargs):
+        calls.append(args)
+        return bodies[min(len(calls), len(bodies)) - 1], Path(f"run-{len(calls)}")
+
+    monkeypatch.setattr(pipeline, "run_hil", run_hil)
+    return calls
+
+
+def test_a_stalled_run_is_played_again(hil_rig, monkeypatch):
+    calls = played(monkeypatch, [STALLED, CLEAN])
+    result = hil_rig.run("paper-nominal", stall_replays=2)
+    assert result.body is CLEAN and result.host_stall_s is None and len(calls) == 2
+
+
+def test_replays_end_with_the_last_stalled_run(hil_rig, monkeypatch):
+    calls = played(monkeypatch, [STALLED])
+    result = hil_rig.run("paper-nominal", stall_replays=1)
+    assert result.host_stall_s == 1.5 and len(calls) == 2
+
+
+def test_without_replays_a_stalled_run_is_returned(hil_rig, monkeypatch):
+    calls = played(monkeypatch, [STALLED, CLEAN])
+    assert hil_rig.run("paper-nominal").host_stall_s == 1.5 and len(calls) == 1
+'''
+
+
+def test_a_run_the_host_stalled_is_played_again_and_the_summary_says_so(tmp_path):
+    """hil_rig.run(stall_replays=N) plays a run again while its rig clock fell behind by more
+    than the run absorbs (its metrics' "realtime"), and the terminal summary lists each replay
+    (run_hil stands in here for the HIL run; rig.runs.evaluate.realtime_held is tested apart)."""
+    (tmp_path / "test_stall.py").write_text(STALL_REPLAY_TEST)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           "-p", "no:randomly", "test_stall.py"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    section = proc.stdout.split("HIL runs played again after a host stall", 1)[1]
+    replays = [line for line in section.splitlines() if "played again" in line]
+    assert len(replays) == 2, section  # one in each of the first two tests
+    assert all("fell 1.50 s behind real time" in line for line in replays)
