@@ -101,16 +101,14 @@ def frame_id(datagram: bytes) -> int | None:
     return int.from_bytes(datagram[at + 1:at + 1 + width], "big")
 
 
-def grow_receive_buffer(sock: socket.socket, size_bytes: int) -> int:
+def grow_receive_buffer(sock: socket.socket, size_bytes: int) -> None:
     """Ask for a receive buffer of ``size_bytes`` beyond the host's cap where this process may
-    (SO_RCVBUFFORCE, CAP_NET_ADMIN), else up to the cap (SO_RCVBUF, net.core.rmem_max); returns
-    the buffer the kernel gives (Linux counts its bookkeeping in: about twice what was asked)."""
+    (SO_RCVBUFFORCE, CAP_NET_ADMIN), else up to the cap (SO_RCVBUF, net.core.rmem_max)."""
     for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
         if option is None:
             continue
         try:
             sock.setsockopt(socket.SOL_SOCKET, option, size_bytes)
-            break
+            return
         except OSError:
             continue
-    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)

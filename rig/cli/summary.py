@@ -20,7 +20,7 @@ from protocol.errors import InputError
 from protocol.frames import choice_names
 from rig.records import html
 from rig.runs.guard import RunRecord, told
-from rig.runs.metrics import verdict_mark
+from rig.runs.metrics import stall_told, verdict_mark
 
 INCOMPLETE = 3
 """Exit status of ``hil run`` and ``hil sim`` for a run cut short (DESIGN §5): a process died,
@@ -88,12 +88,10 @@ def _print_table(body: dict[str, Any]) -> None:
                       f"p99 {timing['controller_step_p99_us']:.1f} µs")
     for move in body.get("incomplete_moves", []):
         console.print(f"move at {move['start_s']:g} s not scored: {move['why']}")
-    realtime = body.get("realtime", {})
-    if not realtime.get("held", True):
-        console.print(f"host stall: the rig's clock fell {realtime['tick_lateness_max_s']:.2f} s "
-                      f"behind real time, more than the {realtime['bound_s']:g} s the run absorbs "
-                      "(link.playout_lead_s, timing.watchdog_s): the host decided this run as "
-                      "much as the controller; play it again on a quieter host")
+    stall = stall_told(body.get("realtime", {}))
+    if stall:
+        console.print(f"{stall} (link.playout_lead_s, timing.watchdog_s): the host decided this "
+                      "run as much as the controller; play it again on a quieter host")
 
 
 def check_junit(path: str | None) -> None:

@@ -138,7 +138,6 @@ def count_frames(path: str | Path, t0_wall: float, t1_wall: float) -> int:
     path = Path(path)
     if not path.is_file():
         return 0
-    check_format(path, "CAN log")
     stamps = candump_stamps(path) if path.suffix.lower() == ".log" else (
         frame.timestamp for frame in frames(path))
     return sum(t0_wall <= stamp <= t1_wall for stamp in stamps)

@@ -107,7 +107,7 @@ def evaluate_hil(folder: Path, cfg: dict[str, Any], scenario: Scenario, state: R
     controllers = [jsondoc.read(sm) for _, sm in state.controller_files]
     body = {**base, **M.compute(trace, locks, events, scenario, cfg, restarts)}
     body["timing"] = _timing(emulator, gateway, trace)
-    body["realtime"] = realtime_held(body["timing"], cfg)
+    body["realtime"] = M.realtime_held(body["timing"], cfg)
     body["bus"] = _bus(folder, state, emulator, controllers, merged.walls, cfg["bus"]["bitrate"])
     body["link"] = gateway.get("release_error", {})
     body["faults"] = merged.acks
@@ -128,17 +128,6 @@ def _judge(body: dict[str, Any], scenario: Scenario, figures: dict[str, Any], mo
                                    body.get("identifies", True))
     body["passed"] = complete and all(x["ok"] for x in body["expectations"])
     return body
-
-
-def realtime_held(timing: dict[str, Any], cfg: dict[str, Any]) -> dict[str, Any]:
-    """Whether the rig kept real time as far as the run can absorb: its clock never fell further
-    behind than the link's playout lead (or the drive's watchdog, if longer). A host that stopped
-    the rig for longer decided the run as much as the controller under test did."""
-    worst_us = timing.get("tick_lateness_max_us")
-    bound_s = max(cfg["link"]["playout_lead_s"], cfg["timing"]["watchdog_s"])
-    worst_s = None if worst_us is None else worst_us * 1e-6
-    return {"held": worst_s is None or worst_s <= bound_s, "tick_lateness_max_s": worst_s,
-            "bound_s": bound_s}
 
 
 def _timing(emulator: dict[str, Any], gateway: dict[str, Any], trace: dict[str, np.ndarray]

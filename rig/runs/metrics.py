@@ -301,3 +301,22 @@ def verdict_mark(x: dict[str, Any]) -> str:
     """An expectation's verdict as shown: ✔ held, ✘ failed, ``skipped`` (one the controller
     under test cannot serve)."""
     return "skipped" if x.get("skipped") else ("✔" if x["ok"] else "✘")
+
+
+def realtime_held(timing: dict[str, Any], cfg: dict[str, Any]) -> dict[str, Any]:
+    """Whether the rig kept real time as far as the run can absorb: its clock never fell further
+    behind than the link's playout lead (or the drive's watchdog, if longer). A host that stopped
+    the rig for longer decided the run as much as the controller under test did."""
+    worst_us = timing.get("tick_lateness_max_us")
+    bound_s = max(cfg["link"]["playout_lead_s"], cfg["timing"]["watchdog_s"])
+    worst_s = None if worst_us is None else worst_us * 1e-6
+    return {"held": worst_s is None or worst_s <= bound_s, "tick_lateness_max_s": worst_s,
+            "bound_s": bound_s}
+
+
+def stall_told(realtime: dict[str, Any]) -> str | None:
+    """What a run's real-time verdict (:func:`realtime_held`) says when it did not hold."""
+    if realtime.get("held", True):
+        return None
+    return (f"host stall: the rig's clock fell {realtime['tick_lateness_max_s']:.2f} s behind "
+            f"real time, more than the {realtime['bound_s']:g} s the run absorbs")

@@ -165,7 +165,7 @@ class HilRig:
         for _ in range(stall_replays):
             if result.host_stall_s is None:
                 break
-            self.on_replay(f"{scen.name}: played again, the rig's clock fell "
-                           f"{result.host_stall_s:.2f} s behind real time ({result.folder})")
+            self.on_replay(f"{scen.name}: played again after {result.host_stall} "
+                           f"({result.folder})")
             result = play()
         return result

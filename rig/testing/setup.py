@@ -72,9 +72,16 @@ class RunResult:
     @property
     def host_stall_s(self) -> float | None:
         """How far the rig's clock fell behind real time [s], when that was more than the run
-        absorbs (rig.runs.evaluate.realtime_held); None when it kept real time."""
+        absorbs (rig.runs.metrics.realtime_held); None when it kept real time."""
         realtime = self.body.get("realtime", {})
         return None if realtime.get("held", True) else realtime["tick_lateness_max_s"]
+
+    @property
+    def host_stall(self) -> str | None:
+        """The host stall in words (rig.runs.metrics.stall_told); None when it kept real time."""
+        from rig.runs.metrics import stall_told  # numpy, which the plugin's start does not need
+
+        return stall_told(self.body.get("realtime", {}))
 
     def failed(self) -> list[dict[str, Any]]:
         """The expectations that did not hold, and the run itself when it was cut short (why,

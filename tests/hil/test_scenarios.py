@@ -81,8 +81,7 @@ def host_timing_told(run: RunResult) -> Iterator[None]:
     except AssertionError as failure:
         timing = {k: round(run.body["timing"][k]) for k in HOST_TIMING
                   if run.body.get("timing", {}).get(k) is not None}
-        stall = "" if run.host_stall_s is None else \
-            f"host stall: the rig's clock fell {run.host_stall_s:.2f} s behind real time; "
+        stall = "" if run.host_stall is None else f"{run.host_stall}; "
         raise AssertionError(f"{stall}host timing {timing}: {failure}") from None
 
 
@@ -116,6 +115,7 @@ def check_settling(sil: dict, hil: dict) -> None:
         assert hil["moves.overshoot_pct_max"] == pytest.approx(
             overshoot, rel=AGREE_OVERSHOOT_REL), (overshoot, hil["moves.overshoot_pct_max"])
     assert abs(s_hil - s_sil) <= tol, (s_sil, s_hil, tol)
+
 
 def check_replay(folder: Path) -> None:
     """``hil replay`` of the run just recorded (in this process: its imports are done): the same

@@ -93,7 +93,7 @@ def test_without_replays_a_stalled_run_is_returned(hil_rig, monkeypatch):
 def test_a_run_the_host_stalled_is_played_again_and_the_summary_says_so(tmp_path):
     """hil_rig.run(stall_replays=N) plays a run again while its rig clock fell behind by more
     than the run absorbs (its metrics' "realtime"), and the terminal summary lists each replay
-    (run_hil stands in here for the HIL run; rig.runs.evaluate.realtime_held is tested apart)."""
+    (run_hil stands in here for the HIL run; rig.runs.metrics.realtime_held is tested apart)."""
     (tmp_path / "test_stall.py").write_text(STALL_REPLAY_TEST)
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                            "-p", "no:randomly", "test_stall.py"], cwd=tmp_path,

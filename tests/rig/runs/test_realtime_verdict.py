@@ -1,4 +1,4 @@
-"""A HIL run's real-time verdict (rig.runs.evaluate.realtime_held): the rig's clock may fall
+"""A HIL run's real-time verdict (rig.runs.metrics.realtime_held): the rig's clock may fall
 behind by what the link's playout lead (or the drive's watchdog, if longer) absorbs, no more;
 and ``hil run``'s summary says when a host stall decided the run."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from rig import config
 from rig.cli.summary import print_run_summary
-from rig.runs.evaluate import realtime_held
+from rig.runs.metrics import realtime_held
 
 
 def _late(seconds: float) -> dict:
