@@ -33,6 +33,16 @@ _RERUN_WHY: list[tuple[str, str]] = []
 """(test, first line of its failure) of every rerun attempt, for the terminal summary."""
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests that start the rig's clock processes (marker ``rig``, or the ``nodes`` fixture) go
+    to one xdist group, so that ``-n 2 --dist loadgroup`` runs them one after another: two rigs'
+    SCHED_FIFO gateway and emulator loops want more than this host's two cores, and a normally
+    scheduled controller beside them then gets none (it did not come up within 30 s)."""
+    for item in items:
+        if item.get_closest_marker("rig") or "nodes" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("rig"))
+
+
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     if report.outcome == "rerun":
         crash = getattr(report.longrepr, "reprcrash", None)

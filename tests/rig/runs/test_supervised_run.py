@@ -23,7 +23,7 @@ from rig.runs.orchestrator import START_TIMEOUT_S
 from tests.conftest import REPO, realtime
 from tests.nodes import RIG, endpoint_of
 
-pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow, pytest.mark.rig]
 SCENARIO_S = 34.0  # paper-nominal
 KILL_AT_S = 5.0  # into the scenario: after the first move's start, before its window ends
 
@@ -67,13 +67,14 @@ def alive(pid: int) -> bool:
         return False
 
 
-def wait_scenario_start(port: int, timeout_s: float = 60.0) -> None:
+def wait_scenario_start(run: subprocess.Popen, port: int, timeout_s: float = 60.0) -> None:
     """Return once the scripted console plays the scenario: it declares its liveliness token
-    then (after the controller's: hil console --after controller)."""
+    then (after the controller's: hil console --after controller). Fails with what ``hil run``
+    printed when it ended first or the wait ran out."""
     end = time.monotonic() + timeout_s
     session = None
     try:
-        while time.monotonic() < end:
+        while time.monotonic() < end and run.poll() is None:
             if session is None:
                 try:
                     session = zenoh.open(session_config([endpoint_of(port)], listen=False,
@@ -86,7 +87,13 @@ def wait_scenario_start(port: int, timeout_s: float = 60.0) -> None:
     finally:
         if session is not None:
             session.close()
-    pytest.fail(f"the scenario did not start within {timeout_s} s")
+    ended = run.poll()
+    run.kill()
+    out, err = run.communicate(timeout=30)
+    what = (f"hil run ended (exit {ended}) before" if ended is not None else
+            f"hil run did not start the scenario within {timeout_s:g} s; it was")
+    pytest.fail(f"{what} the console's token was seen; it printed:\n{out[-2000:]}"
+                f"\n{err[-4000:]}")
 
 
 def child_pid(run: subprocess.Popen, name: str, timeout_s: float = 60.0) -> int:
@@ -108,7 +115,7 @@ def child_pid(run: subprocess.Popen, name: str, timeout_s: float = 60.0) -> int:
 def test_a_process_killed_mid_run_ends_it_named_with_the_folder_written(name, port, tmp_path):
     run = start_run(port, tmp_path)
     try:
-        wait_scenario_start(port)
+        wait_scenario_start(run, port)
         time.sleep(KILL_AT_S)  # into the scenario
         below = descendants(run.pid)
         os.kill(child_pid(run, name), signal.SIGKILL)
@@ -211,7 +218,7 @@ def test_an_interrupted_run_keeps_its_results(sig, port, tmp_path):
         "to_rad = 0.5", "to_rad = 0.3", 1))
     run = start_run(port, tmp_path, scenario=str(own))
     try:
-        wait_scenario_start(port)
+        wait_scenario_start(run, port)
         time.sleep(KILL_AT_S)
         below = descendants(run.pid)
         run.send_signal(sig)

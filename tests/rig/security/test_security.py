@@ -27,7 +27,7 @@ from rig import config
 from rig.console.faults import FaultTimeout, send_fault
 from tests.conftest import REPO, start_hil, stop
 
-pytestmark = [pytest.mark.timeout(120), pytest.mark.slow]
+pytestmark = [pytest.mark.timeout(120), pytest.mark.slow, pytest.mark.rig]
 
 HEARTBEAT_GATEWAY = message("HEARTBEAT_GATEWAY").frame_id
 PROBE_ID = 0x7AB           # not in the DBC: nothing else on the rig bus sends it
