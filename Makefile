@@ -1,22 +1,27 @@
 # Every target creates .venv/ on first use and installs into it exactly what requirements.lock
-# pins (hashes checked, the toolchain included), then the project itself (editable); the
-# dependencies' .pyc files are made afterwards on every core (pip makes them on one).
+# pins (hashes checked, the toolchain included): uv first, by pip, with its pin from the lock; uv
+# then makes the environment the lock's, flexhil itself editable. The dependencies' .pyc files
+# are made once (target compiled), on every core, their own test suites left out.
 VENV   := .venv
 PY     := $(VENV)/bin/python
+UV     := $(VENV)/bin/uv
 HIL    := $(VENV)/bin/hil
 STAMP  := $(VENV)/.installed-stamp
+PYC    := $(VENV)/.bytecode-stamp
 LOCK   := requirements.lock
 LOCKED := --generate-hashes --allow-unsafe --strip-extras --all-build-deps --no-emit-index-url \
-          --no-emit-find-links --extra test --extra compile --extra lock
+          --no-emit-find-links --extra test --extra compile --extra lock --extra install
 
 .PHONY: setup compiled run test test-fast test-hil lint bench docs lock canary clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	python3 -m venv $(VENV)
-	$(PY) -m pip install -q --no-compile --require-hashes --no-deps -r $(LOCK)
-	-$(PY) -m compileall -q -j 0 $$($(PY) -c 'import sysconfig; print(sysconfig.get_path("purelib"))') > /dev/null
-	PYTHONWARNINGS=ignore $(PY) -m pip install -q --no-deps --no-build-isolation -e .
-	$(PY) -m pip check
+	awk '/^uv==/ {on = 1} on {print} on && !/\\$$/ {exit}' $(LOCK) > $(VENV)/uv-pin.txt
+	$(PY) -m pip install -q --no-compile --require-hashes --no-deps -r $(VENV)/uv-pin.txt
+	$(UV) pip sync -q --require-hashes --python $(PY) $(LOCK)
+	rm -f $(PYC)
+	$(UV) pip install -q --no-deps --no-build-isolation --python $(PY) -e .
+	$(UV) pip check -q --python $(PY)
 	touch $(STAMP)
 
 ## requirements.lock anew from pyproject.toml's ranges, at the newest versions they allow
@@ -26,11 +31,15 @@ lock:
 	$(VENV)/bin/pip-compile -q --upgrade $(LOCKED) -o $(LOCK) pyproject.toml
 
 ## the per-tick modules compiled (protocol.compiled); a no-op while the build matches the source,
-## and the pure-Python modules run if it cannot be made; then the project's own .pyc files (an
-## editable install has none, and a host with PYTHONDONTWRITEBYTECODE never writes them)
+## and the pure-Python modules run if it cannot be made. The dependencies' .pyc files are made
+## meanwhile, once (the build's first half runs on one core), then the project's own (an editable
+## install has none, and a host with PYTHONDONTWRITEBYTECODE never writes them)
 PACKAGES := controller emulator protocol rig tests benchmarks
+PURELIB   = $$($(PY) -c 'import sysconfig; print(sysconfig.get_path("purelib"))')
 compiled: $(STAMP)
-	-$(PY) -m protocol.compiled
+	test -f $(PYC) || { $(PY) -m compileall -q -j 0 -x '/tests?/' $(PURELIB) > /dev/null; \
+	                    touch $(PYC); } & \
+	$(PY) -m protocol.compiled; wait
 	$(PY) -m compileall -q -j 0 $(PACKAGES)
 
 setup: $(STAMP) compiled
