@@ -5,47 +5,22 @@ its array-API wrappers from ~800 docstrings) and 0.7 s at start-up for three fun
 ``lfilter`` and ``sosfilt`` call scipy's own C filters (the extension modules beside
 scipy.signal, loaded by file), so their results are scipy's to the last bit; ``zpk2sos`` and
 ``brentq`` are scipy's algorithms for the cases used here (real roots; a bracketed scalar root),
-checked bit for bit against scipy in tests/controller/test_dsp.py.
+checked bit for bit against scipy in tests/controller/test_dsp.py (and protocol.scipy_c's expm).
 """
 
 from __future__ import annotations
 
-import importlib.machinery
-import importlib.util
 import math
 from collections.abc import Callable
-from functools import cache
-from pathlib import Path
-from types import ModuleType
 
 import numpy as np
+
+from protocol.scipy_c import extension
 
 BRENTQ_MAXITER = 100
 """scipy.optimize.brentq's default iteration limit."""
 BRENTQ_RTOL_MIN = 4 * float(np.finfo(float).eps)
 """The smallest relative tolerance brentq accepts (scipy's limit)."""
-
-
-@cache
-def _scipy_extension(subpackage: str, name: str) -> ModuleType:
-    """scipy's C extension ``scipy.<subpackage>.<name>``, loaded from its file without running
-    the subpackage's ``__init__``."""
-    spec = importlib.util.find_spec("scipy")
-    if spec is None or spec.origin is None:
-        raise ImportError("scipy is not installed")
-    folder = Path(spec.origin).parent / subpackage
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        path = folder / f"{name}{suffix}"
-        if path.is_file():
-            full = f"scipy.{subpackage}.{name}"
-            loader = importlib.machinery.ExtensionFileLoader(full, str(path))
-            ext_spec = importlib.util.spec_from_file_location(full, path, loader=loader)
-            if ext_spec is None:
-                break
-            module = importlib.util.module_from_spec(ext_spec)
-            loader.exec_module(module)
-            return module
-    raise ImportError(f"scipy.{subpackage}.{name}: no extension module in {folder}")
 
 
 def lfilter(b, a, x, zi=None):
@@ -55,7 +30,7 @@ def lfilter(b, a, x, zi=None):
     if b.ndim != 1 or a.ndim != 1 or b.size == 0 or a.size < 2:
         raise ValueError("lfilter: b must be a non-empty 1-D array and a a 1-D array of "
                          "length 2 or more")
-    linear_filter = _scipy_extension("signal", "_sigtools")._linear_filter
+    linear_filter = extension("signal", "_sigtools")._linear_filter
     x = np.asarray(x)
     if zi is None:
         return linear_filter(b, a, x, -1)
@@ -73,7 +48,7 @@ def sosfilt(sos: np.ndarray, x, zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     if state.shape != (n_sections, 2):
         raise ValueError(f"sosfilt: zi must have shape ({n_sections}, 2), not {state.shape}")
     state = state.reshape(1, n_sections, 2)
-    _scipy_extension("signal", "_sosfilt")._sosfilt(sos, y, state)
+    extension("signal", "_sosfilt")._sosfilt(sos, y, state)
     return y[0], state[0]
 
 

@@ -9,9 +9,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg
 
 from controller.filter_f import F_ORDERS
+from protocol.scipy_c import expm
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,13 +31,9 @@ class ModelParams:
     reference: tuple[float, float] | None = None  # (α, Kd) of the set point's reference model
 
 
-def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]:
-    """Exact ZOH discretisation of G_θ*·M* in x = [θm, θ̇m, θt, θ̇t], input u held over Ts.
-
-    Returns the entries of [Ad | Bd] that are not structurally zero, row by row, as Python floats
-    (numpy scalars would make every per-tick operation on the model state several times slower):
-    (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3).
-    """
+def model_matrix(omega_rad_s: float, mu_s: float) -> np.ndarray:
+    """The continuous system matrix of G_θ*·M* with the held input u as a fifth state:
+    x = [θm, θ̇m, θt, θ̇t, u]."""
     w2 = omega_rad_s * omega_rad_s
     m = np.zeros((5, 5))
     m[0, 1] = 1.0
@@ -47,7 +43,17 @@ def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]
     m[2, 3] = 1.0
     m[3, 0] = w2
     m[3, 2] = -w2
-    e = linalg.expm(m * ts_s).tolist()
+    return m
+
+
+def model_zoh(omega_rad_s: float, mu_s: float, ts_s: float) -> tuple[float, ...]:
+    """Exact ZOH discretisation of G_θ*·M* in x = [θm, θ̇m, θt, θ̇t], input u held over Ts.
+
+    Returns the entries of [Ad | Bd] that are not structurally zero, row by row, as Python floats
+    (numpy scalars would make every per-tick operation on the model state several times slower):
+    (a00, a01, b0, a10, a11, b1, a20, a21, a22, a23, b2, a30, a31, a32, a33, b3).
+    """
+    e = expm(model_matrix(omega_rad_s, mu_s) * ts_s).tolist()
     return (
         e[0][0], e[0][1], e[0][4],
         e[1][0], e[1][1], e[1][4],

@@ -32,7 +32,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
+
+from protocol.scipy_c import expm
 
 THETA_M, OMEGA_M, THETA_T, OMEGA_T, XI, F1, F2 = range(7)
 N_STATES = 7

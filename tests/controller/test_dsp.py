@@ -9,10 +9,14 @@ import sys
 
 import numpy as np
 import pytest
-from scipy import optimize, signal
+from scipy import linalg, optimize, signal
 
 from controller import dsp
 from controller.fractional import oustaloup_zpk
+from controller.model import model_matrix
+from emulator.plant import PlantParams, _systems, drive_gains
+from protocol.scipy_c import expm
+from rig import config
 
 RNG_SEEDS = range(40)
 
@@ -93,9 +97,39 @@ def test_brentq_refuses_an_unbracketed_root_and_nan():
         dsp.brentq(lambda x: math.nan if x > 0.5 else x, -1.0, 1.0, xtol=1e-12, rtol=1e-12)
 
 
-def test_the_controller_imports_neither_scipy_signal_nor_optimize():
-    code = ("import sys, controller.node, controller.fitting, rig.runs.sil; "
-            "print(sorted(m for m in ('scipy.signal', 'scipy.optimize', 'matplotlib') "
+@pytest.mark.parametrize("seed", RNG_SEEDS)
+@pytest.mark.parametrize("shape", ["full", "upper", "lower", "diagonal", "sparse"])
+def test_expm_gives_scipy_s_bits(seed, shape):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 9))
+    a = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 2)  # scaling and squaring from 0 to ~9
+    a = {"full": a, "upper": np.triu(a), "lower": np.tril(a), "diagonal": np.diag(np.diag(a)),
+         "sparse": a * (rng.uniform(size=(n, n)) < 0.3)}[shape]
+    _same(expm(a), linalg.expm(a))
+
+
+@pytest.mark.parametrize("payload_kg", [0.001, 0.05, 0.3])
+def test_expm_of_the_plant_and_the_predictor_model_gives_scipy_s_bits(payload_kg):
+    params = PlantParams.from_config(config.load(overrides=[f"plant.payload_kg={payload_kg}"]))
+    for a, b in _systems(params, drive_gains(params)).values():
+        n, m = b.shape
+        aug = np.zeros((n + m, n + m))
+        aug[:n, :n], aug[:n, n:] = a, b
+        _same(expm(aug * 0.002), linalg.expm(aug * 0.002))
+    for omega, mu in ((11.5, 0.05), (4.0, 0.02), (30.0, 0.2)):
+        _same(expm(model_matrix(omega, mu) * 0.002), linalg.expm(model_matrix(omega, mu) * 0.002))
+
+
+def test_expm_refuses_what_is_no_square_matrix():
+    for bad in (np.ones(3), np.ones((2, 3)), np.ones((1, 1))):
+        with pytest.raises(ValueError, match="square"):
+            expm(bad)
+
+
+def test_the_controller_and_the_plant_import_neither_scipy_signal_optimize_nor_linalg():
+    code = ("import sys, controller.node, controller.fitting, emulator.plant, rig.runs.sil; "
+            "print(sorted(m for m in ('scipy.signal', 'scipy.optimize', 'scipy.linalg', "
+            "'matplotlib') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout
