@@ -70,9 +70,7 @@ def _die_with(parent_pid: int) -> None:
 
 
 def _executor(runner: str) -> Executor | None:
-    if runner == "process":
-        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_die_with, initargs=(os.getpid(),))
+    """The worker of the ``thread`` runner (None: ``inline``)."""
     if runner == "thread":
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         return ThreadPoolExecutor(max_workers=1, thread_name_prefix="delay-fit")
@@ -81,22 +79,36 @@ def _executor(runner: str) -> Executor | None:
     raise ValueError(f"fit runner {runner!r}: must be one of {', '.join(RUNNERS)}")
 
 
+def start_worker() -> tuple[Executor, Future]:
+    """The ``process`` runner's worker, started now and importing the fit's modules: a process
+    that starts it first thing hands it to its FitRunner later, and the worker's start overlaps
+    the process's own."""
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_die_with, initargs=(os.getpid(),))
+    return pool, pool.submit(_warm_up)
+
+
 class FitRunner:
     """Runs ``supervisor``'s delay fits in one worker (``runner`` in RUNNERS), one at a time;
-    ``on_event`` gets (core tick, event) for each FIT_EVENTS event (module docstring)."""
+    ``on_event`` gets (core tick, event) for each FIT_EVENTS event (module docstring);
+    ``started`` is a worker from :func:`start_worker` for the ``process`` runner."""
 
     def __init__(self, supervisor: Any, runner: str = "process",
-                 on_event: Callable[[int, str], None] | None = None) -> None:
+                 on_event: Callable[[int, str], None] | None = None,
+                 started: tuple[Executor, Future] | None = None) -> None:
         self.supervisor = supervisor
         self.on_event = on_event
         self.runner = runner
-        self._pool = _executor(runner)
+        self._future: Future | None = None
+        if runner == "process":
+            self._pool, self._future = started or start_worker()
+        else:
+            self._pool = _executor(runner)
+            if started is not None:
+                started[0].shutdown(wait=False, cancel_futures=True)
         self.offloaded = self._pool is not None
         supervisor.inline_fit = not self.offloaded
-        self._future: Future | None = None
         self._warm = runner != "process"
-        if runner == "process":
-            self._future = self._pool.submit(_warm_up)
         self.durations_s: list[float] = []
         self.skipped = self.failures = 0
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import can
 
@@ -40,6 +40,9 @@ from protocol.frames import (
     message,
 )
 from protocol.timing import HEARTBEAT_PERIOD_S, TS_S
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor, Future
 
 OWN_FRAMES = ("DRIVE_CMD", "HEARTBEAT_CONTROLLER")
 OWN_IDS = frozenset(message(n).frame_id for n in OWN_FRAMES)
@@ -88,10 +91,12 @@ class ControllerNode:
                  reference: Callable[[], float | None] = lambda: 0.0,
                  publish: Callable[[dict[str, Any]], None] | None = None,
                  record: Callable[[StepRow], None] | None = None,
-                 record_event: Callable[[int, str], None] | None = None) -> None:
+                 record_event: Callable[[int, str], None] | None = None,
+                 fit_worker: tuple[Executor, Future] | None = None) -> None:
         """``publish`` gets the telemetry every TELEMETRY_EVERY steps, ``record`` every step
         (e.g. a rig.records.tickcsv writer's ``write``), ``record_event`` the events between
-        steps (module docstring)."""
+        steps (module docstring); ``fit_worker`` is one started earlier
+        (controller.fitting.start_worker)."""
         self.bus, self.core, self.reference, self.publish = bus, core, reference, publish
         self.record, self.record_event = record, record_event
         self.stale_s = cfg["timing"]["sensor_stale_s"]
@@ -99,7 +104,8 @@ class ControllerNode:
         self.checker = FrameChecker()
         self.commander = DriveCommander()
         self.limiter = SetPointLimiter.from_config(cfg, TS_S)
-        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"], record_event)
+        self.fits = FitRunner(core.supervisor, cfg["estimator"]["fit_runner"], record_event,
+                              fit_worker)
         self.echo = OwnEchoFilter(OWN_IDS)
         self.outbox = Outbox(bus)
         self._pending: dict[int, dict[str, float]] = {}

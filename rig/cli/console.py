@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
     scen = scenario.load(args.script) if args.script else None
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
-    session = client_session(cfg, "console")
+    session = client_session(cfg, "console", cfg["link"]["connect_timeout_s"])
     stopping = [False]
     stop_on_signals(lambda: stopping.__setitem__(0, True))
     for name in _awaited(args.after, scen is not None, cfg):

@@ -77,8 +77,19 @@ def open_controller_bus(cfg: dict[str, Any], site: str) -> can.BusABC:
     return open_bus(cfg["bus"], own_ids=OWN_IDS)
 
 
+def _early_fit_worker(cfg: dict[str, Any]) -> Any:
+    """flexhil's own controller's fit worker process, started before this process's imports
+    and set-up (~1 s), so that its own start (~0.5 s of CPU, niced) does not come after them."""
+    if cfg["controller"]["kind"] != "builtin" or cfg["estimator"]["fit_runner"] != "process":
+        return None
+    from controller.fitting import start_worker
+
+    return start_worker()
+
+
 def run(args: argparse.Namespace) -> int:
     cfg = config.load(args.config, args.overrides)
+    worker = _early_fit_worker(cfg)
     from controller.core import ControllerCore  # here: every hil process imports this module
     from controller.node import ControllerNode, StepRow
     from rig.under_test import build_core
@@ -87,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     keys = LinkKeys.from_channel(f"hil/{cfg['rig']['name']}")
     bus = open_controller_bus(cfg, args.site)
     try:
-        session = client_session(cfg, "controller", role="controller")
+        session = client_session(cfg, "controller", cfg["link"]["connect_timeout_s"],
+                                 role="controller")
     except LinkError:
         bus.shutdown()
         raise
@@ -103,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
     node = ControllerNode(cfg, bus, core, reference,
                           lambda values: publisher.put(encode_telemetry(values)),
                           steps.write if steps else None,
-                          (lambda tick, event: events.write((tick, event))) if events else None)
+                          (lambda tick, event: events.write((tick, event))) if events else None,
+                          worker)
     token: list[Any] = []
 
     def ready(worker_up: bool) -> None:

@@ -92,6 +92,7 @@ class Orchestrator:
     """Runs one scenario; ``run()`` returns the RunState once every process has stopped."""
 
     role = "console"  # the link identity of its own session (rig.runs.service: the rig's)
+    plays = True  # starts flexhil's controller and the console (hil rig: a console host does)
 
     def __init__(self, cfg: dict[str, Any], scenario: Scenario | None, folder: Path,
                  config_path: str,
@@ -170,25 +171,36 @@ class Orchestrator:
         return child
 
     def _start_rig(self) -> None:
+        """The gateway and the emulator, and with them flexhil's controller and the console:
+        their start-up (imports, the fit worker) overlaps the rig's, and they wait up to
+        START_TIMEOUT_S for the gateway to listen."""
         f = self.folder
         self._spawn("gateway", "--quiet", "--summary", str(f / "gateway.json"),
                     "--bus-log", str(self.state.bus_log))
         self._spawn("emulator", "--quiet", "--zenoh", "--trace", str(f / "truth.csv"),
                     "--summary", str(f / "emulator.json"))
+        if self.plays and self.cfg["controller"]["kind"] != "external":
+            self._start_controller_and_console("--set", f"link.connect_timeout_s={START_TIMEOUT_S}")
 
-    def _start_controller(self) -> None:
+    def _start_controller_and_console(self, *extra: str) -> None:
+        """flexhil's controller, and the console, which plays once the controller is alive."""
+        self._start_controller(*extra)
+        self._console = self._spawn_console("--after", "controller", *extra)
+
+    def _start_controller(self, *extra: str) -> None:
         n = len(self.state.controller_files) + 1
         trace, summary = self.folder / f"controller-{n}.csv", self.folder / f"controller-{n}.json"
         self.state.controller_files.append((trace, summary))
         self._spawn("controller", "--quiet", "--trace", str(trace), "--summary", str(summary),
-                    "--events", str(self.folder / f"controller-{n}-events.csv"))  # hil replay
+                    "--events", str(self.folder / f"controller-{n}-events.csv"),  # hil replay
+                    *extra)
 
     def _controller_up(self, session: Any) -> bool:
         """Start flexhil's controller (builtin or python kind) and wait for it, or wait for an
         external one's first HEARTBEAT_CONTROLLER on the rig bus (False: the run failed)."""
         if self.cfg["controller"]["kind"] != "external":
-            self._start_controller()
-            self._console = self._spawn_console("--after", "controller")  # starts up meanwhile
+            if self._console is None:  # not started with the rig (a remote one)
+                self._start_controller_and_console()
             return self._await("controller", session)
         wait_s = self.cfg["controller"]["external_wait_s"]
         self.tell(f"hil run: waiting up to {wait_s:g} s for the external controller (its "

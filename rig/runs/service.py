@@ -30,6 +30,7 @@ class RigService(Orchestrator):
     """The gateway and the emulator, kept running and watched until ``stop()``."""
 
     role = "rig"
+    plays = False
 
     def __init__(self, cfg: dict[str, Any], folder: Path, config_path: str,
                  overrides: list[str], scenario: Scenario | None = None,

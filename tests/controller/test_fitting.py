@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from controller.core import ControllerCore
-from controller.fitting import WORKER_NICE, FitRunner, _executor
+from controller.fitting import WORKER_NICE, FitRunner, start_worker
 from tests.conftest import REPO
 from tests.controller.sil import NOMINAL, load_cfg, simulate, variant
 
@@ -119,8 +119,9 @@ def _alive(pid: int) -> bool:
 def test_the_fit_worker_yields_the_cpu_to_the_loop() -> None:
     """The worker process runs niced by WORKER_NICE below the controller, at normal scheduling
     even when the controller has a real-time one."""
-    pool = _executor("process")
+    pool, warm_up = start_worker()
     try:
+        assert warm_up.result(60) is None
         assert pool.submit(os.nice, 0).result(60) == min(19, os.nice(0) + WORKER_NICE)
         assert pool.submit(os.sched_getscheduler, 0).result(60) == os.SCHED_OTHER
     finally:
