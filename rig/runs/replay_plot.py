@@ -4,22 +4,26 @@ against the rig time they were due at [s], and their difference."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from protocol.timing import TS_S
 
-from protocol.timing import TS_S  # noqa: E402
-from rig.runs.replay import Compared  # noqa: E402
+if TYPE_CHECKING:
+    from rig.runs.replay import Compared
 
 FORMATS = (".png", ".svg", ".pdf")
 
 
 def plot_replay(path: Path, out: Compared, title: str, first: int | None) -> Path:
     """Replayed and recorded set points over their due time, and replayed − recorded; the first
-    divergent one (index ``first``) marked."""
+    divergent one (index ``first``) marked. matplotlib (0.8 s) loads only for a divergence."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     t = np.array(out.due) * TS_S
     replayed, recorded = np.array(out.replayed), np.array(out.recorded)
     fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
