@@ -35,7 +35,7 @@ from rig.records.logs import LOGS
 from rig.scenario import Scenario
 
 START_TIMEOUT_S = 30.0
-BACKGROUND_NICE = 10  # the scripted console yields the CPU to the loop
+BACKGROUND_NICE = 10  # the scripted console, once alive, yields the CPU to the loop
 STOP_TIMEOUT_S = 15.0
 POLL_S = 0.05
 LOG_TAIL_LINES = 8
@@ -162,11 +162,6 @@ class Orchestrator:
             popen = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
                                      env={**os.environ, PARENT_ENV: str(os.getpid())})
         child = Child(name, popen, log)
-        if name == "console":  # not preexec_fn: this process has threads (Zenoh) by now
-            try:
-                os.setpriority(os.PRIO_PROCESS, popen.pid, BACKGROUND_NICE)
-            except OSError:
-                pass  # it already ended: the watch tells
         self.state.children.append(child)
         return child
 
@@ -302,6 +297,7 @@ class Orchestrator:
         console = self._console or self._spawn_console()
         if not self._await("console", session):
             return
+        _renice(console.popen.pid, BACKGROUND_NICE)  # now that it has started up
         t0 = time.time()
         self.state.t0_wall = t0
         self._started(session, t0)
@@ -364,3 +360,17 @@ def _status(code: int) -> str:
         except ValueError:
             return str(code)
     return str(code)
+
+
+def _renice(pid: int, nice: int) -> None:
+    """Every thread of process ``pid`` to ``nice`` (Linux's nice is per thread; threads it
+    starts later inherit it); nothing when it has ended (the watch tells)."""
+    try:
+        threads = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        threads = [str(pid)]
+    for tid in threads:
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+        except OSError:
+            pass
