@@ -26,6 +26,13 @@ import numpy as np
 
 from controller.dsp import lfilter
 
+try:  # numpy's private LAPACK gufuncs, behind np.linalg.qr
+    from numpy.linalg import _umath_linalg
+
+    _QR: tuple[Any, Any] | None = (_umath_linalg.qr_r_raw, _umath_linalg.qr_reduced)
+except (ImportError, AttributeError):
+    _QR = None
+
 MU_BOUNDS_S = (0.002, 0.2)
 LM_MAX_ITERATIONS = 30
 LM_STEP_TOL = 1e-3  # stop when a step moves each parameter by < 0.1 % of its difference step
@@ -129,9 +136,23 @@ def free_response_basis(n: int, mu: float, ts: float) -> np.ndarray:
     Read only (cached)."""
     x = np.arange(n) * (ts / mu)
     decay = np.exp(-x)
-    q, _r = np.linalg.qr(np.column_stack((np.ones(n), decay, x * decay)))
+    a = np.empty((n, 3))
+    a[:, 0], a[:, 1], a[:, 2] = 1.0, decay, x * decay
+    q = orthonormal_columns(a)
     q.setflags(write=False)
     return q
+
+
+def orthonormal_columns(a: np.ndarray) -> np.ndarray:
+    """np.linalg.qr(a)[0] of a float64 matrix with more rows than columns, bit for bit: the same
+    LAPACK factorisation through numpy's own gufuncs, without the wrapper's checks, its copy of
+    ``a`` (overwritten here) and its R (3/4 of a fit's QR time went there). numpy's qr where
+    those gufuncs are not found."""
+    if _QR is None:
+        return np.linalg.qr(a)[0]
+    raw, reduced = _QR
+    tau = raw(a, signature="d->d")
+    return reduced(a, tau, signature="dd->d")
 
 
 def _project(q: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ import sys
 import time
 from typing import Any
 
+import numpy as np
 import pytest
 
 from controller.core import ControllerCore
@@ -126,3 +127,19 @@ def test_the_fit_worker_yields_the_cpu_to_the_loop() -> None:
         assert pool.submit(os.sched_getscheduler, 0).result(60) == os.SCHED_OTHER
     finally:
         pool.shutdown()
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_the_fit_basis_is_numpy_s_qr_bit_for_bit(seed) -> None:
+    """controller.estimator_delay.fit.orthonormal_columns calls numpy's QR gufuncs directly:
+    the same bits as np.linalg.qr's Q, on the fit's own bases and on random matrices."""
+    from controller.estimator_delay.fit import free_response_basis, orthonormal_columns
+
+    rng = np.random.default_rng(seed)
+    n, mu = int(rng.integers(4, 2000)), float(rng.uniform(0.005, 0.5))
+    basis = free_response_basis.__wrapped__(n, mu, 0.002)
+    x = np.arange(n) * (0.002 / mu)
+    expected = np.linalg.qr(np.column_stack((np.ones(n), np.exp(-x), x * np.exp(-x))))[0]
+    assert basis.tobytes() == expected.tobytes()
+    a = rng.normal(size=(n, int(rng.integers(1, 4))))
+    assert orthonormal_columns(a.copy()).tobytes() == np.linalg.qr(a)[0].tobytes()
