@@ -49,8 +49,9 @@ run: $(STAMP) compiled
 	$(HIL) run paper-nominal
 
 ## the whole test suite (what CI runs): ruff, the tests that do not measure real time on both
-## cores (pytest-xdist; the tests that start a rig one at a time), then the real-time and HIL regression tests with the machine to
-## themselves; -rR names every rerun, --durations the slowest tests (where the time goes)
+## cores (pytest-xdist; the tests that start a rig one at a time), then the real-time and HIL
+## regression tests with the machine to themselves; -rR names every rerun, --durations the
+## slowest tests (where the time goes)
 PARALLEL := -m "not hil and not realtime" -n 2 --dist loadgroup
 SLOWEST  := --durations=12
 test: $(STAMP) compiled

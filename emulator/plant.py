@@ -290,10 +290,17 @@ def _systems(p: PlantParams, g: DriveGains) -> dict[str, tuple[np.ndarray, np.nd
     return systems
 
 
-def _discretise(a: np.ndarray, b: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH discretisation: x[k+1] = Phi·x[k] + Gamma·w[k]."""
+def zoh_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[[A, B], [0, 0]]: the system with its held inputs w as states, whose exponential over Ts
+    is [[Phi, Gamma], [0, I]]."""
     n, m = b.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n], aug[:n, n:] = a, b
-    e = expm(aug * ts)
+    return aug
+
+
+def _discretise(a: np.ndarray, b: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation: x[k+1] = Phi·x[k] + Gamma·w[k]."""
+    n = b.shape[0]
+    e = expm(zoh_matrix(a, b) * ts)
     return e[:n, :n], e[:n, n:]

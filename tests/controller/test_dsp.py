@@ -14,7 +14,7 @@ from scipy import linalg, optimize, signal
 from controller import dsp
 from controller.fractional import oustaloup_zpk
 from controller.model import model_matrix
-from emulator.plant import PlantParams, _systems, drive_gains
+from emulator.plant import PlantParams, _systems, drive_gains, zoh_matrix
 from protocol.scipy_c import expm
 from rig import config
 
@@ -112,10 +112,7 @@ def test_expm_gives_scipy_s_bits(seed, shape):
 def test_expm_of_the_plant_and_the_predictor_model_gives_scipy_s_bits(payload_kg):
     params = PlantParams.from_config(config.load(overrides=[f"plant.payload_kg={payload_kg}"]))
     for a, b in _systems(params, drive_gains(params)).values():
-        n, m = b.shape
-        aug = np.zeros((n + m, n + m))
-        aug[:n, :n], aug[:n, n:] = a, b
-        _same(expm(aug * 0.002), linalg.expm(aug * 0.002))
+        _same(expm(zoh_matrix(a, b) * 0.002), linalg.expm(zoh_matrix(a, b) * 0.002))
     for omega, mu in ((11.5, 0.05), (4.0, 0.02), (30.0, 0.2)):
         _same(expm(model_matrix(omega, mu) * 0.002), linalg.expm(model_matrix(omega, mu) * 0.002))
 
